@@ -1,0 +1,202 @@
+"""Disturbance signals d(t) with ḋ(t), and their mapping onto MuJoCo body wrenches (xfrc_applied).
+
+A joint-space disturbance d_i is applied as a torque couple: +d_i·axis_i on link i and -d_i·axis_i
+on its parent (nothing for the world). In generalised coordinates this is exactly d on the link
+joints and zero elsewhere. A Cartesian force at a tip site becomes the equivalent wrench at the
+body's COM (MuJoCo applies xfrc_applied at xipos).
+
+Signals are frozen dataclasses with ``value(t)`` and ``rate(t)``, each returning shape (n,);
+`SIGNALS` is the plain-dict registry by ``kind``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def _vec(value: object, n: int, name: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PaperDecay:
+    """The paper's d_i(t) = scale_i (1/(1+t) + 1) (Section 4, scale = 1)."""
+
+    n: int  # number of joints
+    scale: np.ndarray | float = 1.0  # (n,) N·m, multiplies the paper's signal
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scale", _vec(self.scale, self.n, "scale"))
+
+    def value(self, t: float) -> np.ndarray:
+        """d(t), (n,) N·m."""
+        return self.scale * (1.0 / (1.0 + t) + 1.0)
+
+    def rate(self, t: float) -> np.ndarray:
+        """ḋ(t), (n,) N·m/s."""
+        return -self.scale / (1.0 + t) ** 2
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Constant:
+    """d(t) = level."""
+
+    n: int  # number of joints
+    level: np.ndarray | float = 0.0  # (n,) N·m
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "level", _vec(self.level, self.n, "level"))
+
+    def value(self, t: float) -> np.ndarray:
+        return self.level.copy()
+
+    def rate(self, t: float) -> np.ndarray:
+        return np.zeros(self.n)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Step:
+    """d(t) = before for t < time, after for t >= time (ḋ = 0 away from the jump)."""
+
+    n: int  # number of joints
+    time: float = 1.0  # s, time of the jump
+    before: np.ndarray | float = 0.0  # (n,) N·m
+    after: np.ndarray | float = 1.0  # (n,) N·m
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "before", _vec(self.before, self.n, "before"))
+        object.__setattr__(self, "after", _vec(self.after, self.n, "after"))
+
+    def value(self, t: float) -> np.ndarray:
+        return (self.after if t >= self.time else self.before).copy()
+
+    def rate(self, t: float) -> np.ndarray:
+        return np.zeros(self.n)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Sinusoid:
+    """d(t) = offset + amplitude sin(2π f t + phase)."""
+
+    n: int  # number of joints
+    amplitude: np.ndarray | float = 1.0  # (n,) N·m
+    frequency: np.ndarray | float = 0.5  # (n,) Hz
+    phase: np.ndarray | float = 0.0  # (n,) rad
+    offset: np.ndarray | float = 0.0  # (n,) N·m
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "frequency", "phase", "offset"):
+            object.__setattr__(self, name, _vec(getattr(self, name), self.n, name))
+
+    def value(self, t: float) -> np.ndarray:
+        w = 2.0 * np.pi * self.frequency
+        return self.offset + self.amplitude * np.sin(w * t + self.phase)
+
+    def rate(self, t: float) -> np.ndarray:
+        w = 2.0 * np.pi * self.frequency
+        return self.amplitude * w * np.cos(w * t + self.phase)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class BandLimitedNoise:
+    """Seeded band-limited noise: a sum of sinusoids with random frequencies below a cutoff.
+
+    d_i(t) = sum_k a sin(2π f_ik t + φ_ik), with f_ik ~ U(0, cutoff], φ_ik ~ U[0, 2π) and
+    a = std·sqrt(2/components), so each component has RMS `std` over long windows. Smooth, so ḋ
+    is exact; the same seed gives the same signal.
+    """
+
+    n: int  # number of joints
+    std: np.ndarray | float = 0.5  # (n,) N·m, RMS of each joint's signal
+    cutoff: float = 2.0  # Hz, highest frequency present
+    components: int = 16  # number of sinusoids per joint
+    seed: int = 0  # seed of the numpy Generator that draws frequencies and phases
+    _freq: np.ndarray = field(init=False, repr=False)  # (n, components) Hz
+    _phase: np.ndarray = field(init=False, repr=False)  # (n, components) rad
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "std", _vec(self.std, self.n, "std"))
+        if not (np.isfinite(self.cutoff) and self.cutoff > 0):
+            raise ValueError(f"cutoff: expected a finite value > 0 Hz, got {self.cutoff}")
+        if self.components < 1:
+            raise ValueError(f"components: expected >= 1, got {self.components}")
+        rng = np.random.default_rng(self.seed)
+        freq = self.cutoff * (1.0 - rng.random((self.n, self.components)))
+        phase = 2.0 * np.pi * rng.random((self.n, self.components))
+        object.__setattr__(self, "_freq", freq)
+        object.__setattr__(self, "_phase", phase)
+
+    def _amp(self) -> np.ndarray:
+        return self.std * np.sqrt(2.0 / self.components)
+
+    def value(self, t: float) -> np.ndarray:
+        w = 2.0 * np.pi * self._freq
+        return self._amp() * np.sin(w * t + self._phase).sum(axis=1)
+
+    def rate(self, t: float) -> np.ndarray:
+        w = 2.0 * np.pi * self._freq
+        return self._amp() * (w * np.cos(w * t + self._phase)).sum(axis=1)
+
+
+SIGNALS = {
+    "paper": PaperDecay,
+    "constant": Constant,
+    "step": Step,
+    "sinusoid": Sinusoid,
+    "noise": BandLimitedNoise,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Sum:
+    """The sum of several signals (a scenario's list of joint-space disturbances)."""
+
+    parts: tuple  # of signals, each with value(t) and rate(t) of shape (n,)
+    n: int  # number of joints
+
+    def value(self, t: float) -> np.ndarray:
+        out = np.zeros(self.n)
+        for part in self.parts:
+            out += part.value(t)
+        return out
+
+    def rate(self, t: float) -> np.ndarray:
+        out = np.zeros(self.n)
+        for part in self.parts:
+            out += part.rate(t)
+        return out
+
+
+def joint_couple_wrenches(
+    d: np.ndarray,
+    axes: np.ndarray,
+    link_bodies: np.ndarray,
+    parent_bodies: np.ndarray,
+    xfrc: np.ndarray,
+) -> None:
+    """Write the torque couples of a joint-space disturbance into an xfrc_applied array.
+
+    Args:
+        d: (n,) N·m, disturbance torque on each link joint.
+        axes: (n, 3) unit joint axes in the world frame (MjData.xaxis of the link joints).
+        link_bodies: (n,) body id of link i.
+        parent_bodies: (n,) body id of link i's parent (0, the world, is skipped).
+        xfrc: (nbody, 6) array to fill in place ([force, torque] per body); overwritten for the
+            bodies involved (torque part), untouched elsewhere.
+    """
+    torque = d[:, None] * axes
+    xfrc[link_bodies, 3:6] = torque
+    inner = parent_bodies > 0
+    # Parents are distinct bodies, so fancy-index subtraction is safe.
+    xfrc[parent_bodies[inner], 3:6] -= torque[inner]
+
+
+def tip_force_wrench(force: np.ndarray, point: np.ndarray, com: np.ndarray) -> np.ndarray:
+    """Wrench (6,) at the body COM equivalent to `force` (3,) N applied at `point` (3,) m."""
+    return np.concatenate([force, np.cross(point - com, force)])

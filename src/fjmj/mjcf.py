@@ -1,0 +1,228 @@
+"""RobotParams -> MJCF through dm_control.mjcf; the only place where MJCF names are made.
+
+Names (i = 0..n-1 is the paper's joint i+1): bodies ``link_{i}`` and ``rotor_{i}``, hinges
+``link_joint_{i}`` and ``rotor_joint_{i}``, fixed tendon ``spring_{i}`` (length q_i - θ_i,
+stiffness K_i, springlength 0), actuator ``motor_{i}`` (gear 1 on the rotor joint), site
+``tip_{i}`` at the distal end of link i, sensors ``q_{i}``/``dq_{i}`` (link jointpos/jointvel) and
+``theta_{i}``/``dtheta_{i}`` (rotor).
+
+The arm moves in the world x-z plane with gravity along -z. Every hinge axis is -y, so a positive
+angle turns +x towards +z (counter-clockwise when viewed from -y).
+"""
+
+from __future__ import annotations
+
+import os
+
+# dm_control picks an OpenGL backend at import; fjmj never renders through it.
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import numpy as np
+from dm_control import mjcf
+
+from fjmj.params import RobotParams
+
+#: Body inertia that a "reduced" rotor body carries about each principal axis, as a fraction of
+#: J. MuJoCo needs a positive inertia on every moving body; the rotor joint's armature carries
+#: J minus this, so the rotor's total inertia about its axis is J (to one rounding).
+ROTOR_BODY_INERTIA_FRACTION = 1e-9
+#: Mass of a "reduced" rotor body, kg. Its COM lies on its own fixed axis, so it has no effect.
+REDUCED_ROTOR_MASS = 1e-3
+
+LINK_RADIUS = 0.04  # m, capsule radius used for display only
+ROTOR_RADIUS = 0.08  # m, cylinder radius used for display only
+ROTOR_HALF_LENGTH = 0.03  # m
+ROTOR_OFFSET_Y = -0.15  # m, rotors drawn in front of the arm (towards the -y viewer)
+
+DEFAULT_TIMESTEP = 1e-3  # s
+INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
+
+
+def link_direction(params: RobotParams) -> np.ndarray:
+    """Unit vector (3,) along every link at q = 0, in the world frame."""
+    return np.array([0.0, 0.0, -1.0]) if params.zero_angle == "down" else np.array([1.0, 0, 0])
+
+
+def _fmt(values: np.ndarray | list[float]) -> list[float]:
+    return [float(v) for v in values]
+
+
+def build_mjcf(
+    params: RobotParams,
+    *,
+    timestep: float = DEFAULT_TIMESTEP,
+    integrator: str = "RK4",
+    ctrl_limit: np.ndarray | None = None,
+    model_name: str | None = None,
+) -> mjcf.RootElement:
+    """Build the MJCF model of a flexible-joint arm.
+
+    Args:
+        params: the robot.
+        timestep: s, physics step.
+        integrator: one of "RK4" (the reference), "Euler", "implicit", "implicitfast".
+        ctrl_limit: (n,) N·m, optional symmetric motor torque limits (saturation scenarios).
+        model_name: the MJCF model name (default ``fj_{n}link_{placement}``).
+
+    Returns:
+        The dm_control MJCF root element.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {integrator!r}")
+    if not (np.isfinite(timestep) and timestep > 0):
+        raise ValueError(f"timestep: expected a finite value > 0 s, got {timestep}")
+    n = params.n
+    name = model_name or f"fj_{n}link_{params.rotor_placement}"
+    root = mjcf.RootElement(model=name)
+    root.compiler.angle = "radian"
+    root.compiler.autolimits = True
+    root.option.timestep = float(timestep)
+    root.option.integrator = integrator
+    root.option.gravity = [0.0, 0.0, -params.gravity]
+    root.option.flag.contact = "disable"
+    root.visual.__getattr__("global").offwidth = 1280
+    root.visual.__getattr__("global").offheight = 720
+
+    root.asset.add("material", name="link_mat", rgba=[0.2, 0.45, 0.8, 1.0])
+    root.asset.add("material", name="rotor_mat", rgba=[0.85, 0.4, 0.15, 1.0])
+    root.worldbody.add("light", name="light", pos=[0, -3, 3], dir=[0, 1, -1])
+    root.worldbody.add(
+        "camera", name="front", pos=[0, -6, 0], xyaxes=[1, 0, 0, 0, 0, 1], mode="fixed"
+    )
+
+    u = link_direction(params)
+    axis = [0.0, -1.0, 0.0]
+    links = []
+    parent = root.worldbody
+    for i in range(n):
+        pos = [0.0, 0.0, 0.0] if i == 0 else _fmt(params.length[i - 1] * u)
+        body = parent.add("body", name=f"link_{i}", pos=pos)
+        body.add(
+            "joint",
+            name=f"link_joint_{i}",
+            type="hinge",
+            axis=axis,
+            damping=float(params.link_damping[i]),
+        )
+        inertia = float(params.inertia[i])
+        # Only the moment about the hinge axis (y) acts in the plane; the other two equal it.
+        body.add(
+            "inertial",
+            pos=_fmt(params.com[i] * u),
+            mass=float(params.mass[i]),
+            diaginertia=[inertia, inertia, inertia],
+        )
+        body.add(
+            "geom",
+            name=f"link_geom_{i}",
+            type="capsule",
+            fromto=[0.0, 0.0, 0.0, *_fmt(params.length[i] * u)],
+            size=[LINK_RADIUS],
+            material="link_mat",
+            contype=0,
+            conaffinity=0,
+            mass=0,
+        )
+        body.add("site", name=f"tip_{i}", pos=_fmt(params.length[i] * u), size=[0.02])
+        links.append(body)
+        parent = body
+
+    for i in range(n):
+        _add_rotor(root, params, links, i, u, axis)
+
+    for i in range(n):
+        tendon = root.tendon.add(
+            "fixed", name=f"spring_{i}", stiffness=float(params.stiffness[i]), springlength=[0.0]
+        )
+        tendon.add("joint", joint=f"link_joint_{i}", coef=1.0)
+        tendon.add("joint", joint=f"rotor_joint_{i}", coef=-1.0)
+
+    for i in range(n):
+        kwargs = {}
+        if ctrl_limit is not None:
+            lim = float(np.asarray(ctrl_limit, dtype=float)[i])
+            if not (np.isfinite(lim) and lim > 0):
+                raise ValueError(f"ctrl_limit[{i}]: expected a finite value > 0 N·m, got {lim}")
+            kwargs = {"ctrlrange": [-lim, lim]}
+        root.actuator.add(
+            "motor", name=f"motor_{i}", joint=f"rotor_joint_{i}", gear=[1.0], **kwargs
+        )
+
+    for i in range(n):
+        root.sensor.add("jointpos", name=f"q_{i}", joint=f"link_joint_{i}")
+        root.sensor.add("jointvel", name=f"dq_{i}", joint=f"link_joint_{i}")
+        root.sensor.add("jointpos", name=f"theta_{i}", joint=f"rotor_joint_{i}")
+        root.sensor.add("jointvel", name=f"dtheta_{i}", joint=f"rotor_joint_{i}")
+    return root
+
+
+def _add_rotor(
+    root: mjcf.RootElement,
+    params: RobotParams,
+    links: list,
+    i: int,
+    u: np.ndarray,
+    axis: list[float],
+) -> None:
+    J = float(params.rotor_inertia[i])
+    B = float(params.rotor_damping[i])
+    offset = np.array([0.0, ROTOR_OFFSET_Y, 0.0])
+    if params.rotor_placement == "reduced":
+        # Its own branch off the world, at the joint's q = 0 location: no inertial coupling.
+        home = np.sum(params.length[:i]) * u
+        body = root.worldbody.add("body", name=f"rotor_{i}", pos=_fmt(home + offset))
+        j_body = ROTOR_BODY_INERTIA_FRACTION * J
+        body.add("joint", name=f"rotor_joint_{i}", type="hinge", axis=axis,
+                 armature=J - j_body, damping=B)
+        body.add("inertial", pos=[0.0, 0.0, 0.0], mass=REDUCED_ROTOR_MASS,
+                 diaginertia=[j_body, j_body, j_body])
+    else:
+        # Mounted on link i-1 at joint i: a real body whose inertia J turns with the link.
+        parent = root.worldbody if i == 0 else links[i - 1]
+        pos = offset if i == 0 else params.length[i - 1] * u + offset
+        body = parent.add("body", name=f"rotor_{i}", pos=_fmt(pos))
+        body.add("joint", name=f"rotor_joint_{i}", type="hinge", axis=axis, damping=B)
+        body.add("inertial", pos=[0.0, 0.0, 0.0], mass=float(params.rotor_mass[i]),
+                 diaginertia=[J, J, J])
+    body.add(
+        "geom",
+        name=f"rotor_geom_{i}",
+        type="cylinder",
+        fromto=[0.0, -ROTOR_HALF_LENGTH, 0.0, 0.0, ROTOR_HALF_LENGTH, 0.0],
+        size=[ROTOR_RADIUS],
+        material="rotor_mat",
+        contype=0,
+        conaffinity=0,
+        mass=0,
+    )
+    body.add("geom", name=f"rotor_mark_{i}", type="box", pos=_fmt(0.06 * u + [0, -0.035, 0]),
+             size=[0.01, 0.005, 0.01],
+             rgba=[1, 1, 1, 1], contype=0, conaffinity=0, mass=0)
+
+
+def to_xml_string(
+    params: RobotParams,
+    *,
+    timestep: float = DEFAULT_TIMESTEP,
+    integrator: str = "RK4",
+    ctrl_limit: np.ndarray | None = None,
+    model_name: str | None = None,
+) -> str:
+    """The MJCF text for `params`; deterministic, so committed models can be compared."""
+    root = build_mjcf(
+        params, timestep=timestep, integrator=integrator, ctrl_limit=ctrl_limit,
+        model_name=model_name,
+    )
+    return root.to_xml_string(precision=17)
+
+
+def committed_models() -> dict[str, str]:
+    """File name -> MJCF text of every model committed under models/."""
+    from fjmj.params import paper_2link
+
+    return {
+        "paper_2link.xml": to_xml_string(paper_2link(), model_name="paper_2link"),
+        "paper_2link_mounted.xml": to_xml_string(
+            paper_2link(rotor_placement="mounted"), model_name="paper_2link_mounted"
+        ),
+    }

@@ -1,0 +1,200 @@
+"""Physical parameters of a planar n-link flexible-joint arm, and the paper's Table 1 preset."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MAX_LINKS = 10
+
+#: A "point" link is a point mass at the distal end. MuJoCo's compiler rejects a moving body whose
+#: principal inertias are not all above mjMINVAL (1e-15), so a point link carries a rotational
+#: inertia of POINT_INERTIA_FRACTION * m * l**2 about its COM. The analytic model uses the same
+#: value, so MuJoCo and the equations describe one system; the textbook closed form differs from
+#: it by at most n * POINT_INERTIA_FRACTION * max(m l^2).
+POINT_INERTIA_FRACTION = 1e-12
+
+MASS_DISTRIBUTIONS = ("point", "rod", "general")
+ZERO_ANGLES = ("down", "horizontal")
+ROTOR_PLACEMENTS = ("reduced", "mounted")
+
+
+def _vector(name: str, value: object, n: int | None) -> np.ndarray:
+    """Return `value` as a read-only float64 vector, checking its length against n."""
+    arr = np.array(value, dtype=np.float64).reshape(-1)
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} values (one per joint), got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _positive(name: str, arr: np.ndarray) -> None:
+    if np.any(arr <= 0.0):
+        raise ValueError(f"{name}: every value must be > 0, got {arr.tolist()}")
+
+
+def _nonnegative(name: str, arr: np.ndarray) -> None:
+    if np.any(arr < 0.0):
+        raise ValueError(f"{name}: every value must be >= 0, got {arr.tolist()}")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class RobotParams:
+    """A planar n-link flexible-joint arm moving in a vertical plane (paper eq. (1)).
+
+    Index i = 0..n-1 here is joint/link i+1 in the paper. Every per-joint field has shape (n,).
+    Joint angles q_i are relative (link i against link i-1); positive q turns the link
+    counter-clockwise as seen with gravity pointing down the page.
+    """
+
+    mass: np.ndarray  # (n,) kg, link masses m_i
+    length: np.ndarray  # (n,) m, joint-to-joint link lengths l_i
+    stiffness: np.ndarray  # (n,) N·m/rad, joint spring stiffness K_i
+    rotor_inertia: np.ndarray  # (n,) kg·m², rotor inertia J_i about its axis
+    rotor_damping: np.ndarray  # (n,) N·m·s/rad, rotor viscous damping B_i
+    mass_distribution: str = "point"  # "point" (distal point mass), "rod" (uniform) or "general"
+    com: np.ndarray | None = None  # (n,) m, joint-to-COM distance along the link ("general" only)
+    inertia: np.ndarray | None = None  # (n,) kg·m², link inertia about its COM ("general" only)
+    link_damping: np.ndarray | None = None  # (n,) N·m·s/rad, link-side viscous damping (default 0)
+    gravity: float = 9.8  # m/s², magnitude of gravity, acting down in the arm's plane
+    zero_angle: str = "down"  # "down": q = 0 hangs straight down; "horizontal": q = 0 is level
+    rotor_placement: str = "reduced"  # "reduced": paper eq. (1) exactly; "mounted": rotor on link
+    rotor_mass: np.ndarray | None = None  # (n,) kg, rotor body mass (only "mounted" feels it)
+    n: int = field(init=False)  # number of links, from the length of `mass`
+
+    def __post_init__(self) -> None:
+        mass = _vector("mass", self.mass, None)
+        n = int(mass.shape[0])
+        if not 1 <= n <= MAX_LINKS:
+            raise ValueError(f"n: the arm must have 1 to {MAX_LINKS} links, got {n}")
+        object.__setattr__(self, "n", n)
+        _positive("mass", mass)
+        object.__setattr__(self, "mass", mass)
+        for name in ("length", "stiffness", "rotor_inertia"):
+            arr = _vector(name, getattr(self, name), n)
+            _positive(name, arr)
+            object.__setattr__(self, name, arr)
+        damping = _vector("rotor_damping", self.rotor_damping, n)
+        _nonnegative("rotor_damping", damping)
+        object.__setattr__(self, "rotor_damping", damping)
+
+        link_damping = np.zeros(n) if self.link_damping is None else self.link_damping
+        link_damping = _vector("link_damping", link_damping, n)
+        _nonnegative("link_damping", link_damping)
+        object.__setattr__(self, "link_damping", link_damping)
+
+        rotor_mass = np.full(n, 0.5) if self.rotor_mass is None else self.rotor_mass
+        rotor_mass = _vector("rotor_mass", rotor_mass, n)
+        _positive("rotor_mass", rotor_mass)
+        object.__setattr__(self, "rotor_mass", rotor_mass)
+
+        self._resolve_mass_distribution()
+
+        if not np.isfinite(self.gravity) or self.gravity < 0.0:
+            raise ValueError(f"gravity: expected a finite value >= 0 m/s², got {self.gravity}")
+        object.__setattr__(self, "gravity", float(self.gravity))
+        if self.zero_angle not in ZERO_ANGLES:
+            raise ValueError(f"zero_angle: expected one of {ZERO_ANGLES}, got {self.zero_angle!r}")
+        if self.rotor_placement not in ROTOR_PLACEMENTS:
+            raise ValueError(
+                f"rotor_placement: expected one of {ROTOR_PLACEMENTS}, got {self.rotor_placement!r}"
+            )
+
+    def _resolve_mass_distribution(self) -> None:
+        n, m, length = self.n, self.mass, self.length
+        kind = self.mass_distribution
+        if kind not in MASS_DISTRIBUTIONS:
+            raise ValueError(
+                f"mass_distribution: expected one of {MASS_DISTRIBUTIONS}, got {kind!r}"
+            )
+        if kind == "general":
+            if self.com is None or self.inertia is None:
+                raise ValueError("com, inertia: both are required when mass_distribution='general'")
+            com = _vector("com", self.com, n)
+            inertia = _vector("inertia", self.inertia, n)
+            _nonnegative("com", com)
+            _positive("inertia", inertia)
+        else:
+            if self.com is not None or self.inertia is not None:
+                raise ValueError(
+                    f"com, inertia: given only with mass_distribution='general', not {kind!r}"
+                )
+            if kind == "point":
+                com = length.copy()
+                inertia = POINT_INERTIA_FRACTION * m * length**2
+            else:  # uniform rod
+                com = 0.5 * length
+                inertia = m * length**2 / 12.0
+            com = _vector("com", com, n)
+            inertia = _vector("inertia", inertia, n)
+        object.__setattr__(self, "com", com)
+        object.__setattr__(self, "inertia", inertia)
+
+    def replace(self, **changes: object) -> RobotParams:
+        """Return a copy with some fields changed (com/inertia reset unless 'general')."""
+        fields = {
+            name: getattr(self, name)
+            for name in (
+                "mass", "length", "stiffness", "rotor_inertia", "rotor_damping",
+                "mass_distribution", "link_damping", "gravity", "zero_angle",
+                "rotor_placement", "rotor_mass",
+            )
+        }
+        if self.mass_distribution == "general":
+            fields["com"], fields["inertia"] = self.com, self.inertia
+        fields.update(changes)
+        if fields["mass_distribution"] != "general":
+            fields.pop("com", None)
+            fields.pop("inertia", None)
+        return RobotParams(**fields)  # type: ignore[arg-type]
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-Python description (lists and scalars), e.g. for recording metadata."""
+        out: dict[str, object] = {}
+        for name in (
+            "mass", "length", "com", "inertia", "stiffness", "rotor_inertia", "rotor_damping",
+            "link_damping", "rotor_mass",
+        ):
+            out[name] = getattr(self, name).tolist()
+        out.update(
+            mass_distribution=self.mass_distribution,
+            gravity=self.gravity,
+            zero_angle=self.zero_angle,
+            rotor_placement=self.rotor_placement,
+        )
+        return out
+
+
+def paper_2link(
+    *,
+    mass_distribution: str = "point",
+    zero_angle: str = "down",
+    rotor_placement: str = "reduced",
+) -> RobotParams:
+    """The two-link arm of the paper's Table 1 (Section 4).
+
+    m = l = 1, J = 1 kg·m², B = 0.1 N·m·s/rad, K = 100 N·m/rad, g = 9.8 m/s². The paper takes
+    M, C and G from its ref. [43] without printing them. Defaults chosen here, and why:
+
+    * ``mass_distribution="point"``: the textbook form with point masses at the distal ends.
+    * ``zero_angle="down"``: q = 0 hangs straight down, so the paper's x(0) = 0 is a rest state.
+    * ``rotor_placement="reduced"``: MuJoCo then integrates exactly eq. (1).
+    * no link-side damping (eq. (1) has none).
+    """
+    return RobotParams(
+        mass=[1.0, 1.0],
+        length=[1.0, 1.0],
+        stiffness=[100.0, 100.0],
+        rotor_inertia=[1.0, 1.0],
+        rotor_damping=[0.1, 0.1],
+        mass_distribution=mass_distribution,
+        gravity=9.8,
+        zero_angle=zero_angle,
+        rotor_placement=rotor_placement,
+    )
+
+
+PRESETS = {"paper_2link": paper_2link}

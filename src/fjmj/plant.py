@@ -1,0 +1,150 @@
+"""The MuJoCo plant: compile MJCF, resolve names once, read sensors, write ctrl/xfrc, step."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from fjmj import mjcf
+from fjmj.disturbances import joint_couple_wrenches, tip_force_wrench
+from fjmj.params import RobotParams
+
+
+class MujocoPlant:
+    """A flexible-joint arm simulated by MuJoCo, addressed in the paper's state order.
+
+    The state x = (q, q̇, θ, θ̇) has shape (4n,). All MuJoCo names are resolved to ids and
+    addresses in the constructor; the step-time methods use only integer index arrays.
+
+    Attributes:
+        params: the robot.
+        model: the compiled MjModel (constant).
+        data: the MjData (state).
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        *,
+        timestep: float = mjcf.DEFAULT_TIMESTEP,
+        integrator: str = "RK4",
+        ctrl_limit: np.ndarray | None = None,
+        xml: str | None = None,
+    ) -> None:
+        self.params = params
+        self.xml = xml or mjcf.to_xml_string(
+            params, timestep=timestep, integrator=integrator, ctrl_limit=ctrl_limit
+        )
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m, n = self.model, params.n
+
+        def joint(name: str) -> int:
+            return m.joint(name).id
+
+        link_j = np.array([joint(f"link_joint_{i}") for i in range(n)])
+        rotor_j = np.array([joint(f"rotor_joint_{i}") for i in range(n)])
+        self.link_joint_ids = link_j
+        self.link_qpos = m.jnt_qposadr[link_j].copy()
+        self.link_dof = m.jnt_dofadr[link_j].copy()
+        self.rotor_qpos = m.jnt_qposadr[rotor_j].copy()
+        self.rotor_dof = m.jnt_dofadr[rotor_j].copy()
+        self.link_bodies = np.array([m.body(f"link_{i}").id for i in range(n)])
+        self.rotor_bodies = np.array([m.body(f"rotor_{i}").id for i in range(n)])
+        self.parent_bodies = m.body_parentid[self.link_bodies].copy()
+        self.tip_sites = np.array([m.site(f"tip_{i}").id for i in range(n)])
+        self.actuators = np.array([m.actuator(f"motor_{i}").id for i in range(n)])
+
+        def sensor_adr(prefix: str) -> np.ndarray:
+            return np.array([m.sensor_adr[m.sensor(f"{prefix}_{i}").id] for i in range(n)])
+
+        # Sensor addresses in the paper's state order (q, q̇, θ, θ̇).
+        self.state_sensor_adr = np.concatenate(
+            [sensor_adr("q"), sensor_adr("dq"), sensor_adr("theta"), sensor_adr("dtheta")]
+        )
+        self.dt = float(m.opt.timestep)
+        self._ctrl = np.zeros(n)
+        mujoco.mj_forward(m, self.data)
+
+    @property
+    def n(self) -> int:
+        """Number of links."""
+        return self.params.n
+
+    def reset(self, x0: np.ndarray | None = None, *, time: float = 0.0) -> None:
+        """Reset MuJoCo to the state x0 (4n,) (zero by default) and recompute derived quantities."""
+        mujoco.mj_resetData(self.model, self.data)
+        if x0 is not None:
+            self.set_state(x0)
+        self.data.time = time
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_state(self, x: np.ndarray) -> None:
+        """Write x = (q, q̇, θ, θ̇) into qpos/qvel (no forward pass)."""
+        n = self.n
+        x = np.asarray(x, dtype=np.float64)
+        self.data.qpos[self.link_qpos] = x[:n]
+        self.data.qvel[self.link_dof] = x[n : 2 * n]
+        self.data.qpos[self.rotor_qpos] = x[2 * n : 3 * n]
+        self.data.qvel[self.rotor_dof] = x[3 * n :]
+
+    def state(self) -> np.ndarray:
+        """The true state (4n,) read from qpos/qvel."""
+        d = self.data
+        return np.concatenate(
+            [d.qpos[self.link_qpos], d.qvel[self.link_dof],
+             d.qpos[self.rotor_qpos], d.qvel[self.rotor_dof]]
+        )
+
+    def measured_state(self) -> np.ndarray:
+        """The state (4n,) as the jointpos/jointvel sensors report it (as of the last step)."""
+        return self.data.sensordata[self.state_sensor_adr]
+
+    def set_ctrl(self, u: np.ndarray) -> None:
+        """Write the motor torques u (n,) N·m into data.ctrl."""
+        self.data.ctrl[self.actuators] = u
+
+    def set_joint_disturbance(self, d: np.ndarray) -> None:
+        """Apply the joint-space disturbance d (n,) N·m as torque couples in xfrc_applied.
+
+        Overwrites the torque part of the link bodies' rows (and leaves forces alone).
+        """
+        axes = self.data.xaxis[self.link_joint_ids]
+        joint_couple_wrenches(
+            np.asarray(d, dtype=np.float64), axes, self.link_bodies, self.parent_bodies,
+            self.data.xfrc_applied,
+        )
+
+    def add_tip_force(self, link: int, force: np.ndarray) -> None:
+        """Add a Cartesian force (3,) N, world frame, at the tip site of `link`, as a COM wrench."""
+        body = self.link_bodies[link]
+        wrench = tip_force_wrench(
+            np.asarray(force, dtype=np.float64), self.data.site_xpos[self.tip_sites[link]],
+            self.data.xipos[body],
+        )
+        self.data.xfrc_applied[body] += wrench
+
+    def clear_disturbances(self) -> None:
+        """Zero xfrc_applied."""
+        self.data.xfrc_applied[:] = 0.0
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance MuJoCo by nstep physics steps with ctrl and xfrc_applied held."""
+        mujoco.mj_step(self.model, self.data, nstep)
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far, by name (only those with a non-zero count)."""
+        out = {}
+        for name, member in mujoco.mjtWarning.__members__.items():
+            if name == "mjNWARNING":
+                continue
+            count = int(self.data.warning[int(member)].number)
+            if count:
+                out[name] = count
+        return out
+
+    def full_mass_matrix(self) -> np.ndarray:
+        """The dense (nv, nv) MuJoCo inertia matrix at the current state (mj_fullM)."""
+        M = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, self.data, M)
+        return M

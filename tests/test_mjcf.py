@@ -1,0 +1,89 @@
+"""MJCF builder: committed files are reproducible, names are stable, every model steps cleanly."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from fjmj import crosscheck as cc
+from fjmj import mjcf
+from fjmj.params import paper_2link
+from fjmj.plant import MujocoPlant
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+@pytest.mark.parametrize("name", sorted(mjcf.committed_models()))
+def test_regenerated_mjcf_equals_committed_file(name):
+    assert (MODELS / name).read_text() == mjcf.committed_models()[name]
+
+
+@pytest.mark.parametrize("name", sorted(mjcf.committed_models()))
+def test_committed_models_compile_and_step_2s_without_warning(name):
+    m = mujoco.MjModel.from_xml_path(str(MODELS / name))
+    d = mujoco.MjData(m)
+    d.ctrl[:] = 1.0
+    mujoco.mj_step(m, d, 2000)
+    assert [int(w.number) for w in d.warning] == [0] * len(d.warning)
+    assert np.all(np.isfinite(d.qpos))
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert m.opt.timestep == 1e-3
+
+
+@pytest.mark.parametrize("n", range(1, 11))
+def test_random_models_step_without_warning(n):
+    p = cc.random_params(np.random.default_rng(n), n)
+    assert cc.check_warnings(p, f"n={n}").passed
+
+
+def test_names_and_structure():
+    p = paper_2link()
+    m = MujocoPlant(p).model
+    for i in range(2):
+        for kind, name in [(mujoco.mjtObj.mjOBJ_BODY, f"link_{i}"),
+                           (mujoco.mjtObj.mjOBJ_BODY, f"rotor_{i}"),
+                           (mujoco.mjtObj.mjOBJ_JOINT, f"link_joint_{i}"),
+                           (mujoco.mjtObj.mjOBJ_JOINT, f"rotor_joint_{i}"),
+                           (mujoco.mjtObj.mjOBJ_TENDON, f"spring_{i}"),
+                           (mujoco.mjtObj.mjOBJ_ACTUATOR, f"motor_{i}"),
+                           (mujoco.mjtObj.mjOBJ_SITE, f"tip_{i}")]:
+            assert mujoco.mj_name2id(m, kind, name) >= 0, name
+        t = m.tendon(f"spring_{i}")
+        assert m.tendon_stiffness[t.id] == 100.0
+        np.testing.assert_array_equal(m.tendon_lengthspring[t.id], [0.0, 0.0])
+        rj = m.joint(f"rotor_joint_{i}")
+        # armature + body inertia about the axis is J = 1 to one rounding.
+        total = m.dof_armature[rj.dofadr[0]] + m.body_inertia[m.body(f"rotor_{i}").id][1]
+        assert abs(total - 1.0) <= 2.3e-16
+        assert m.dof_damping[rj.dofadr[0]] == 0.1
+        a = m.actuator(f"motor_{i}")
+        assert a.gear[0] == 1.0 and m.actuator_trnid[a.id][0] == rj.id
+    assert m.body_parentid[m.body("rotor_1").id] == 0  # reduced: branch off the world
+
+
+def test_mounted_rotor_rides_on_previous_link():
+    m = MujocoPlant(paper_2link(rotor_placement="mounted")).model
+    assert m.body_parentid[m.body("rotor_1").id] == m.body("link_0").id
+    assert m.body_parentid[m.body("rotor_0").id] == 0
+    assert m.body_mass[m.body("rotor_1").id] == 0.5
+
+
+def test_ctrl_limit_and_bad_arguments():
+    p = paper_2link()
+    m = MujocoPlant(p, ctrl_limit=np.array([3.0, 4.0])).model
+    np.testing.assert_array_equal(m.actuator_ctrlrange, [[-3, 3], [-4, 4]])
+    with pytest.raises(ValueError, match="integrator: expected one of"):
+        mjcf.build_mjcf(p, integrator="Verlet")
+    with pytest.raises(ValueError, match="timestep: expected a finite value > 0"):
+        mjcf.build_mjcf(p, timestep=0.0)
+    with pytest.raises(ValueError, match=r"ctrl_limit\[1\]"):
+        mjcf.build_mjcf(p, ctrl_limit=np.array([1.0, -1.0]))
+
+
+def test_sensors_report_the_state_in_paper_order():
+    plant = MujocoPlant(paper_2link())
+    x = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8])
+    plant.reset(x)
+    np.testing.assert_array_equal(plant.measured_state(), x)
+    np.testing.assert_array_equal(plant.state(), x)
