@@ -1,0 +1,93 @@
+"""Full-state constraint bounds F_j1(t), F_j2(t) (eq. (3), erratum 2) with derivatives; margins.
+
+The constrained quantities are z1 = x1 - x_d (j = 1) and x2, x3, x4 (j = 2, 3, 4):
+-F_j1(t) < (quantity)_ji < F_j2(t). Bounds are arrays of shape (4, n): row j-1 is state j.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+STATE_NAMES = ("z1 (link angle error)", "x2 (link velocity)", "x3 (rotor angle)",
+               "x4 (rotor velocity)")
+
+
+def _bounds(value: object, n: int, name: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (4, n)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name}: every bound must be finite and > 0")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Bounds:
+    """F_j1, F_j2 and their first two time derivatives at one instant, each (4, n)."""
+
+    lower: np.ndarray  # F_j1 (> 0): quantity > -F_j1
+    upper: np.ndarray  # F_j2 (> 0): quantity < F_j2
+    d_lower: np.ndarray  # Ḟ_j1 per s
+    d_upper: np.ndarray  # Ḟ_j2 per s
+    dd_lower: np.ndarray  # F̈_j1 per s²
+    dd_upper: np.ndarray  # F̈_j2 per s²
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ConstantBounds:
+    """F_j1 = lower, F_j2 = upper for all t (the paper: all 5)."""
+
+    n: int  # number of joints
+    lower: np.ndarray | float = 5.0  # (4, n), units of each state
+    upper: np.ndarray | float = 5.0  # (4, n)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "lower", _bounds(self.lower, self.n, "lower"))
+        object.__setattr__(self, "upper", _bounds(self.upper, self.n, "upper"))
+
+    def evaluate(self, t: float) -> Bounds:
+        zero = np.zeros((4, self.n))
+        return Bounds(self.lower, self.upper, zero, zero, zero, zero)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ExponentialFunnel:
+    """F(t) = (F0 - F_inf) exp(-rate t) + F_inf for both sides (a shrinking funnel)."""
+
+    n: int  # number of joints
+    initial: np.ndarray | float = 5.0  # (4, n) F0
+    final: np.ndarray | float = 1.0  # (4, n) F_inf
+    rate: float = 0.5  # 1/s
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "initial", _bounds(self.initial, self.n, "initial"))
+        object.__setattr__(self, "final", _bounds(self.final, self.n, "final"))
+        if not (np.isfinite(self.rate) and self.rate >= 0):
+            raise ValueError(f"rate: expected a finite value >= 0 1/s, got {self.rate}")
+
+    def evaluate(self, t: float) -> Bounds:
+        e = np.exp(-self.rate * t)
+        gap = self.initial - self.final
+        F = gap * e + self.final
+        dF = -self.rate * gap * e
+        ddF = self.rate**2 * gap * e
+        return Bounds(F, F, dF, dF, ddF, ddF)
+
+
+CONSTRAINTS = {"constant": ConstantBounds, "funnel": ExponentialFunnel}
+
+
+def constrained_quantities(x: np.ndarray, x_d: np.ndarray, n: int) -> np.ndarray:
+    """(4, n): z1 = x1 - x_d, x2, x3, x4 from the state x (4n,) and reference x_d (n,)."""
+    out = x.reshape(4, n).copy()
+    out[0] -= x_d
+    return out
+
+
+def margins(values: np.ndarray, bounds: Bounds) -> np.ndarray:
+    """Signed distance to the nearest bound, (4, n): min(value + F_j1, F_j2 - value).
+
+    Positive inside the constraint region, zero on its boundary, negative outside.
+    """
+    return np.minimum(values + bounds.lower, bounds.upper - values)

@@ -1,0 +1,133 @@
+"""Reference trajectories x_d(t) with analytic derivatives up to the 4th; registry by kind.
+
+Every reference has ``derivatives(t) -> (5, n)``: rows are x_d, ẋ_d, ẍ_d, x_d⁽³⁾, x_d⁽⁴⁾ in
+rad, rad/s, rad/s², rad/s³, rad/s⁴.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _vec(value: object, n: int, name: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _sine_derivatives(amp, w, phase, t) -> np.ndarray:
+    """Rows k = 0..4 of d^k/dt^k [amp sin(w t + phase)]."""
+    arg = w * t + phase
+    s, c = np.sin(arg), np.cos(arg)
+    return np.stack([amp * s, amp * w * c, -amp * w**2 * s, -amp * w**3 * c, amp * w**4 * s])
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Sine:
+    """x_d(t) = offset + amplitude sin(frequency t + phase); the paper's is 0.5 sin t."""
+
+    n: int  # number of joints
+    amplitude: np.ndarray | float = 0.5  # (n,) rad
+    frequency: np.ndarray | float = 1.0  # (n,) rad/s (angular frequency)
+    phase: np.ndarray | float = 0.0  # (n,) rad
+    offset: np.ndarray | float = 0.0  # (n,) rad
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "frequency", "phase", "offset"):
+            object.__setattr__(self, name, _vec(getattr(self, name), self.n, name))
+
+    def derivatives(self, t: float) -> np.ndarray:
+        out = _sine_derivatives(self.amplitude, self.frequency, self.phase, t)
+        out[0] += self.offset
+        return out
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class MultiSine:
+    """x_d(t) = offset + sum_k amplitudes[k] sin(frequencies[k] t + phases[k])."""
+
+    n: int  # number of joints
+    amplitudes: np.ndarray  # (m, n) rad
+    frequencies: np.ndarray  # (m, n) rad/s
+    phases: np.ndarray | float = 0.0  # (m, n) rad
+    offset: np.ndarray | float = 0.0  # (n,) rad
+
+    def __post_init__(self) -> None:
+        amps = np.atleast_2d(np.asarray(self.amplitudes, dtype=np.float64))
+        m = amps.shape[0]
+        for name, val in (("amplitudes", amps), ("frequencies", self.frequencies),
+                          ("phases", self.phases)):
+            arr = np.broadcast_to(np.asarray(val, dtype=np.float64), (m, self.n)).copy()
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name}: every value must be finite")
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "offset", _vec(self.offset, self.n, "offset"))
+
+    def derivatives(self, t: float) -> np.ndarray:
+        out = _sine_derivatives(self.amplitudes, self.frequencies, self.phases, t).sum(axis=1)
+        out[0] += self.offset
+        return out
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class QuinticStep:
+    """A smoothed step from `start` to `end` over [t0, t0 + duration] (quintic, C² at the ends)."""
+
+    n: int  # number of joints
+    start: np.ndarray | float = 0.0  # (n,) rad
+    end: np.ndarray | float = 0.5  # (n,) rad
+    t0: float = 1.0  # s
+    duration: float = 2.0  # s
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _vec(self.start, self.n, "start"))
+        object.__setattr__(self, "end", _vec(self.end, self.n, "end"))
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration: expected a finite value > 0 s, got {self.duration}")
+
+    def derivatives(self, t: float) -> np.ndarray:
+        T = self.duration
+        tau = min(max((t - self.t0) / T, 0.0), 1.0)
+        inside = 0.0 < (t - self.t0) / T < 1.0
+        # p(tau) = 10 tau³ - 15 tau⁴ + 6 tau⁵ and its tau-derivatives.
+        p = np.array([
+            10 * tau**3 - 15 * tau**4 + 6 * tau**5,
+            30 * tau**2 - 60 * tau**3 + 30 * tau**4,
+            60 * tau - 180 * tau**2 + 120 * tau**3,
+            60 - 360 * tau + 360 * tau**2,
+            -360 + 720 * tau,
+        ])
+        if not inside:
+            p[1:] = 0.0
+        scale = np.array([1.0, 1 / T, 1 / T**2, 1 / T**3, 1 / T**4])[:, None]
+        out = scale * p[:, None] * (self.end - self.start)
+        out[0] += self.start
+        return out
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ConstantReference:
+    """x_d(t) = value."""
+
+    n: int  # number of joints
+    value: np.ndarray | float = 0.0  # (n,) rad
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "value", _vec(self.value, self.n, "value"))
+
+    def derivatives(self, t: float) -> np.ndarray:
+        out = np.zeros((5, self.n))
+        out[0] = self.value
+        return out
+
+
+REFERENCES = {
+    "sine": Sine,
+    "multisine": MultiSine,
+    "quintic_step": QuinticStep,
+    "constant": ConstantReference,
+}

@@ -1,0 +1,368 @@
+"""Strict TOML scenario loader: a file becomes frozen dataclasses, or a one-line `ScenarioError`.
+
+Every error names the file, the key path and what was expected. Variant sections use
+``kind = "..."`` and the plain-dict registries of the modules that define them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fjmj import constraints as cons
+from fjmj import disturbances as dist
+from fjmj import dynamics as dyn
+from fjmj import mjcf, observers, references
+from fjmj.controllers.paper import PaperController, PaperGains
+from fjmj.params import MASS_DISTRIBUTIONS, PRESETS, ROTOR_PLACEMENTS, ZERO_ANGLES, RobotParams
+
+PLANTS = ("mujoco", "analytic")
+CONTROLLERS = {"paper": (PaperGains, PaperController)}
+#: Largest ω·dt for which each integrator is stable on an undamped oscillator is 2 for Euler;
+#: RK4's is 2.83, but we keep the issue's conservative dt < 2/ω_max for every integrator.
+STABILITY_LIMIT = 2.0
+
+
+class ScenarioError(ValueError):
+    """A user error in a scenario file, as one line: 'FILE: key.path: expected ...'."""
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """How the plant is simulated."""
+
+    kind: str = "mujoco"  # "mujoco" or "analytic"
+    integrator: str = "RK4"  # MuJoCo integrator (the analytic plant is always RK4)
+    timestep: float = 1e-3  # s
+    ctrl_limit: tuple[float, ...] | None = None  # N·m per joint, optional torque saturation
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Duration, control period, seed and initial state."""
+
+    duration: float = 20.0  # s
+    control_period: float = 1e-3  # s, a whole multiple of plant.timestep
+    seed: int = 0  # seeds every random choice of the run
+    x0: tuple[float, ...] | None = None  # (4n,) initial (q, q̇, θ, θ̇); None: zeros
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A loaded scenario."""
+
+    name: str  # file stem
+    source: str  # path it was read from
+    text: str  # the TOML text as read
+    params: RobotParams
+    plant: PlantConfig
+    reference: Any  # a references.REFERENCES instance
+    disturbances: tuple  # of disturbances.SIGNALS instances
+    constraints: Any  # a constraints.CONSTRAINTS instance
+    controller_kind: str  # key of CONTROLLERS
+    gains: Any  # the controller's parameter dataclass
+    run: RunConfig
+
+    def x0(self) -> np.ndarray:
+        """(4n,) initial state."""
+        n = self.params.n
+        return np.zeros(4 * n) if self.run.x0 is None else np.array(self.run.x0)
+
+    def disturbance(self) -> dist.Sum:
+        """The sum of the joint-space disturbances."""
+        return dist.Sum(self.disturbances, self.params.n)
+
+    def build_plant(self, *, kind: str | None = None):
+        """The plant (MuJoCo or analytic, `kind` overriding the file)."""
+        from fjmj.runner import make_plant
+
+        limit = None if self.plant.ctrl_limit is None else np.array(self.plant.ctrl_limit)
+        return make_plant(kind or self.plant.kind, self.params, timestep=self.plant.timestep,
+                          integrator=self.plant.integrator, ctrl_limit=limit)
+
+    def build_controller(self):
+        """A fresh controller instance for one run."""
+        _, ctrl_cls = CONTROLLERS[self.controller_kind]
+        return ctrl_cls(self.gains, dyn.ChainModel.from_params(self.params))
+
+    def mjcf_xml(self) -> str:
+        """The MJCF of this scenario's robot and plant settings."""
+        limit = None if self.plant.ctrl_limit is None else np.array(self.plant.ctrl_limit)
+        return mjcf.to_xml_string(self.params, timestep=self.plant.timestep,
+                                  integrator=self.plant.integrator, ctrl_limit=limit)
+
+
+class _Table:
+    """A TOML table being consumed key by key; unknown leftovers are errors."""
+
+    def __init__(self, data: Any, path: str, file: str) -> None:
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{file}: {path or '<root>'}: expected a table")
+        self.data, self.path, self.file, self.used = data, path, file, set()
+
+    def key(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str, expected: str) -> ScenarioError:
+        return ScenarioError(f"{self.file}: {self.key(key)}: expected {expected}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = None) -> Any:
+        self.used.add(key)
+        return self.data.get(key, default)
+
+    def table(self, key: str, *, required: bool = False) -> _Table:
+        if key not in self.data and required:
+            raise self.error(key, "a table (section missing)")
+        return _Table(self.raw(key, {}), self.key(key), self.file)
+
+    def string(self, key: str, default: str | None = None, *, choices=None) -> str:
+        value = self.raw(key, default)
+        if value is None:
+            raise self.error(key, "a string (missing)")
+        if not isinstance(value, str):
+            raise self.error(key, f"a string, got {type(value).__name__} {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"one of {', '.join(map(repr, choices))}, got {value!r}")
+        return value
+
+    def number(self, key: str, default: float | None = None, *, low: float | None = None,
+               low_open: bool = False, high: float | None = None) -> float:
+        value = self.raw(key, default)
+        if value is None:
+            raise self.error(key, "a number (missing)")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"a number, got {type(value).__name__} {value!r}")
+        value = float(value)
+        _check_range(self, key, value, low, low_open, high)
+        return value
+
+    def integer(self, key: str, default: int, *, low: int | None = None) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"an integer, got {type(value).__name__} {value!r}")
+        if low is not None and value < low:
+            raise self.error(key, f"an integer >= {low}, got {value}")
+        return value
+
+    def numbers(self, key: str, default: Any = None, *, length: int | None = None) -> Any:
+        """A number or a (nested) list of numbers, as float or ndarray."""
+        value = self.raw(key, default)
+        if value is None:
+            return None
+        arr = _numeric(value)
+        if arr is None:
+            raise self.error(key, f"a number or a list of numbers, got {value!r}")
+        if not np.all(np.isfinite(arr)):
+            raise self.error(key, "finite numbers")
+        if length is not None and (arr.ndim != 1 or arr.shape[0] != length):
+            raise self.error(key, f"a list of {length} numbers, got {value!r}")
+        return arr
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "no such key here (unknown key)")
+
+
+def _check_range(table: _Table, key: str, value: float, low, low_open, high) -> None:
+    if not math.isfinite(value):
+        raise table.error(key, f"a finite number, got {value}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise table.error(key, f"a number {'>' if low_open else '>='} {low:g}, got {value:g}")
+    if high is not None and value > high:
+        raise table.error(key, f"a number <= {high:g}, got {value:g}")
+
+
+def _numeric(value: Any) -> np.ndarray | None:
+    def ok(v: Any) -> bool:
+        if isinstance(v, list):
+            return all(ok(e) for e in v)
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    if not ok(value):
+        return None
+    try:
+        return np.array(value, dtype=np.float64)
+    except ValueError:  # ragged
+        return None
+
+
+def _variant(table: _Table, registry: dict, n: int, *, extra: dict | None = None) -> Any:
+    """Build registry[kind](n=n, **keys) with every key checked against the dataclass fields."""
+    kind = table.string("kind", choices=sorted(registry))
+    cls = registry[kind]
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and f.name != "n"}
+    kwargs: dict[str, Any] = dict(extra or {})
+    for key in list(table.data):
+        if key == "kind":
+            continue
+        if key not in fields:
+            raise table.error(key, f"one of the keys of kind {kind!r}: {', '.join(sorted(fields))}"
+                              " (unknown key)")
+        ftype = str(fields[key].type)
+        if ftype in ("int",):
+            kwargs[key] = table.integer(key, 0)
+        elif ftype == "float":
+            kwargs[key] = table.number(key)
+        else:
+            kwargs[key] = table.numbers(key)
+    table.finish()
+    try:
+        return cls(n=n, **kwargs)
+    except (ValueError, TypeError) as exc:
+        raise ScenarioError(f"{table.file}: {table.path}: {exc}") from None
+
+
+def _robot(table: _Table) -> RobotParams:
+    preset = table.string("preset", "paper_2link", choices=sorted(PRESETS) + ["custom"])
+    dist_kind = table.string("mass_distribution", "point", choices=MASS_DISTRIBUTIONS)
+    zero = table.string("zero_angle", "down", choices=ZERO_ANGLES)
+    placement = table.string("rotor_placement", "reduced", choices=ROTOR_PLACEMENTS)
+    if preset != "custom":
+        table.finish()
+        return PRESETS[preset](mass_distribution=dist_kind, zero_angle=zero,
+                               rotor_placement=placement)
+    kw: dict[str, Any] = {}
+    for key in ("mass", "length", "stiffness", "rotor_inertia", "rotor_damping"):
+        if not table.has(key):
+            raise table.error(key, "a list of per-joint numbers (required for preset 'custom')")
+        kw[key] = table.numbers(key)
+    for key in ("com", "inertia", "link_damping", "rotor_mass"):
+        if table.has(key):
+            kw[key] = table.numbers(key)
+    kw["gravity"] = table.number("gravity", 9.8, low=0.0)
+    table.finish()
+    try:
+        return RobotParams(mass_distribution=dist_kind, zero_angle=zero,
+                           rotor_placement=placement, **kw)
+    except ValueError as exc:
+        raise ScenarioError(f"{table.file}: robot.{exc}") from None
+
+
+def _controller(table: _Table, n: int) -> tuple[str, Any]:
+    kind = table.string("kind", choices=sorted(CONTROLLERS))
+    obs_table = table.table("observer")
+    obs_kind = obs_table.string("kind", "paper", choices=observers.OBSERVER_KINDS)
+    gain = obs_table.number("gain", 1.0, low=0.0, low_open=True)
+    obs_table.finish()
+    if obs_kind == "paper" and gain != 1.0:
+        raise obs_table.error("gain", "1 for the paper's observer (eq. (5) has l g2 = I)")
+    kw: dict[str, Any] = {"observer": observers.ObserverParams(kind=obs_kind, gain=gain)}
+    for key in ("k", "r", "l", "omega"):
+        if table.has(key):
+            kw[key] = table.numbers(key)
+    kw["lam"] = table.number("lambda", 0.8, low=0.0, low_open=True)
+    kw["H"] = table.number("H", low=1.0, low_open=True)
+    table.finish()
+    try:
+        return kind, PaperGains(n=n, **kw)
+    except ValueError as exc:
+        raise ScenarioError(f"{table.file}: controller.{exc}") from None
+
+
+def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> Scenario:
+    """Scenario from an already-parsed TOML document."""
+    root = _Table(data, "", file)
+    params = _robot(root.table("robot"))
+    n = params.n
+
+    pt = root.table("plant")
+    plant = PlantConfig(
+        kind=pt.string("kind", "mujoco", choices=PLANTS),
+        integrator=pt.string("integrator", "RK4", choices=mjcf.INTEGRATORS),
+        timestep=pt.number("timestep", 1e-3, low=0.0, low_open=True, high=0.1),
+        ctrl_limit=None,
+    )
+    limit = pt.numbers("ctrl_limit", length=n)
+    if limit is not None:
+        if np.any(limit <= 0):
+            raise pt.error("ctrl_limit", f"{n} numbers > 0 (N·m)")
+        plant = dataclasses.replace(plant, ctrl_limit=tuple(limit.tolist()))
+    pt.finish()
+    if plant.kind == "analytic" and plant.integrator != "RK4":
+        raise root.error("plant.integrator", "'RK4' for the analytic plant")
+    omega_max = dyn.stiffest_frequency(params, np.zeros(n))
+    if plant.timestep * omega_max >= STABILITY_LIMIT:
+        raise root.error("plant.timestep", f"a step below 2/ω_max = {2 / omega_max:.4g} s "
+                         f"(stiffest spring mode {omega_max:.4g} rad/s), got {plant.timestep:g}")
+
+    reference = _variant(root.table("reference", required=True), references.REFERENCES, n)
+    dist_list = root.raw("disturbance", [])
+    if not isinstance(dist_list, list):
+        raise root.error("disturbance", "an array of tables ([[disturbance]])")
+    disturbances = tuple(
+        _variant(_Table(item, f"disturbance[{i}]", file), dist.SIGNALS, n)
+        for i, item in enumerate(dist_list)
+    )
+    constraints = _variant(root.table("constraints", required=True), cons.CONSTRAINTS, n)
+    controller_kind, gains = _controller(root.table("controller", required=True), n)
+
+    rt = root.table("run")
+    run = RunConfig(
+        duration=rt.number("duration", 20.0, low=0.0, low_open=True),
+        control_period=rt.number("control_period", plant.timestep, low=0.0, low_open=True),
+        seed=rt.integer("seed", 0, low=0),
+        x0=None,
+    )
+    x0 = rt.numbers("x0", length=4 * n)
+    if x0 is not None:
+        run = dataclasses.replace(run, x0=tuple(x0.tolist()))
+    rt.finish()
+    ratio = run.control_period / plant.timestep
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        raise root.error("run.control_period", f"a whole multiple of plant.timestep = "
+                         f"{plant.timestep:g} s, got {run.control_period:g}")
+    root.finish()
+    return Scenario(name=Path(file).stem, source=file, text=text, params=params, plant=plant,
+                    reference=reference, disturbances=disturbances, constraints=constraints,
+                    controller_kind=controller_kind, gains=gains, run=run)
+
+
+def apply_override(data: dict, assignment: str, *, file: str) -> None:
+    """Apply one ``path.to.key=value`` override in place; the value is parsed as TOML."""
+    if "=" not in assignment:
+        raise ScenarioError(f"{file}: --set {assignment!r}: expected path.to.key=value")
+    path, _, text = assignment.partition("=")
+    keys = path.strip().split(".")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    node = data
+    for i, key in enumerate(keys[:-1]):
+        if key.isdigit() and isinstance(node, list):
+            if int(key) >= len(node):
+                raise ScenarioError(f"{file}: --set {path}: index {key} out of range")
+            node = node[int(key)]
+            continue
+        if not isinstance(node, dict):
+            raise ScenarioError(f"{file}: --set {path}: {'.'.join(keys[:i])} is not a table")
+        node = node.setdefault(key, {})
+    if not isinstance(node, dict):
+        raise ScenarioError(f"{file}: --set {path}: {'.'.join(keys[:-1])} is not a table")
+    node[keys[-1]] = value
+
+
+def load_scenario(path: str | Path, *, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override and validate a scenario file; raises `ScenarioError` (one line)."""
+    file = str(path)
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{file}: cannot read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
+    for assignment in overrides:
+        apply_override(data, assignment, file=file)
+    return parse_scenario(data, file=file, text=text)
