@@ -223,7 +223,7 @@ def _variant(table: _Table, registry: dict, n: int, *, extra: dict | None = None
 
 
 def _robot(table: _Table) -> RobotParams:
-    preset = table.string("preset", "paper_2link", choices=sorted(PRESETS) + ["custom"])
+    preset = table.string("preset", "paper_2link", choices=[*sorted(PRESETS), "custom"])
     dist_kind = table.string("mass_distribution", "point", choices=MASS_DISTRIBUTIONS)
     zero = table.string("zero_angle", "down", choices=ZERO_ANGLES)
     placement = table.string("rotor_placement", "reduced", choices=ROTOR_PLACEMENTS)
