@@ -58,6 +58,90 @@ def cmd_export_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load(path: str, overrides: list[str]):
+    from fjmj.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path, overrides=overrides)
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from None
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Check a scenario file without running it."""
+    scen = _load(args.scenario, args.set)
+    print(f"{args.scenario}: ok ({scen.params.n} links, {scen.plant.kind} plant, "
+          f"controller {scen.controller_kind}, {scen.run.duration:g} s)")
+    return 0
+
+
+def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool = True) -> dict:
+    """Run a scenario and write summary.json and figures/*.png into `out`; return the summary."""
+    import platform
+
+    import mujoco
+    import numpy as np
+    from tqdm import tqdm
+
+    from fjmj import __version__, metrics, plots
+    from fjmj.reproduction import run_scenario
+
+    bar = tqdm(total=scen.run.duration, unit="sim s", disable=not show_progress,
+               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}, {postfix}]")
+    state = {"last": 0.0}
+
+    def progress(t: float) -> None:
+        bar.update(t - state["last"])
+        state["last"] = t
+        elapsed = bar.format_dict["elapsed"] or 1e-9
+        bar.set_postfix_str(f"RTF {t / elapsed:.2f}x")
+
+    result = run_scenario(scen, plant=plant, progress=progress)
+    bar.close()
+    met = metrics.compute(result)
+    out.mkdir(parents=True, exist_ok=True)
+    plots.plot_run(result, out / "figures", title=scen.name)
+    summary = {
+        "scenario": scen.source,
+        "plant": result.plant,
+        "status": result.status,
+        "message": result.message,
+        "violation": result.violation,
+        "metrics": met.as_dict(),
+        "claims": [c.__dict__ for c in metrics.claims(result, met, duration=scen.run.duration)],
+        "versions": {"fjmj": __version__, "mujoco": mujoco.__version__,
+                     "numpy": np.__version__, "python": platform.python_version()},
+        "seed": scen.run.seed,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    return summary
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run a scenario headless; exit 0 whatever the physical outcome (3 with --strict)."""
+    scen = _load(args.scenario, args.set)
+    out = Path(args.out) if args.out else Path("runs") / scen.name
+    summary = run_to_dir(scen, out, plant=args.plant, show_progress=not args.quiet)
+    met = summary["metrics"]
+    print(f"{scen.name}: {summary['status']}: {summary['message']}")
+    print(f"  max |z1| (t >= 5 s) {met['max_abs_z1_after_settle']:.4g} rad, "
+          f"final |d - d̂| {met['observer_error_final']:.4g} N·m, max |u| "
+          f"{met['max_abs_u']:.4g} N·m, real-time factor {met['real_time_factor']:.2f}")
+    print(f"  wrote {out}/summary.json and {out}/figures/")
+    if args.strict and summary["status"] != "completed":
+        return 3
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Reproduce the paper's Section 4: figures and the claims table."""
+    from fjmj.reproduction import DEFAULT_SCENARIO, reproduce
+
+    data = reproduce(args.out, scenario=args.scenario or DEFAULT_SCENARIO)
+    print(data["markdown"].split("## Figures")[0])
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser for every verb."""
     from fjmj import mjcf
@@ -83,6 +167,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--integrator", default="RK4", choices=mjcf.INTEGRATORS)
     p.add_argument("-o", "--output", default=None, help="output file (default: stdout)")
     p.set_defaults(func=cmd_export_model)
+
+    p = sub.add_parser("validate", help="check a scenario file without running it")
+    p.add_argument("scenario")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key, e.g. controller.H=5 (repeatable)")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("run", help="run a scenario headless")
+    p.add_argument("scenario")
+    p.add_argument("--out", default=None, help="output folder (default runs/<scenario name>)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key, e.g. controller.H=5 (repeatable)")
+    p.add_argument("--plant", choices=["mujoco", "analytic"], default=None,
+                   help="run on this plant instead of the scenario's")
+    p.add_argument("--strict", action="store_true", help="exit 3 unless the run completed")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's Section 4 (figures + claims)")
+    p.add_argument("--out", default="docs", help="folder for reproduction.md and figures/")
+    p.add_argument("--scenario", default=None, help="default scenarios/paper_2link.toml")
+    p.set_defaults(func=cmd_reproduce)
     return parser
 
 
@@ -98,6 +204,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"fjmj {args.verb}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # an internal error: say so, exit 1
+        print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        if os.environ.get("FJMJ_DEBUG"):
+            raise
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -195,7 +195,9 @@ def run_closed_loop(
                 message = (f"{violation['state']} of joint {violation['joint']} left its bounds "
                            f"at t = {t:.6g} s by {violation['amount']:.3g}")
                 break
-            u, diag = controller(t, x, ref, bounds, control_period)
+            # A law that blows up is reported as "diverged" below, not as numpy warnings.
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                u, diag = controller(t, x, ref, bounds, control_period)
             arrays["u"][k] = u
             for key in shapes:
                 arrays[f"diag/{key}"][k] = diag[key]

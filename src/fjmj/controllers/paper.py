@@ -239,19 +239,25 @@ def initial_state(
 ) -> PaperState:
     """γ_j(0) = α_{j-1}(0)/h_j(0) (zero filter error) and z(0) giving d̂(0) = d_hat0 (default 0).
 
-    α_{j-1} depends on γ_{j-1}, so the filters are initialised in order j = 2, 3, 4, each with
-    the previous ones already at their initial value (which makes their γ̇ zero).
+    α_{j-1} depends on γ (α2 on γ2 through γ̇2 and on γ3 through τ = h3 w3), so γ(0) is a fixed
+    point γ = α(γ)/h. It is found by repeated passes in the order j = 2, 3, 4 (a few passes
+    reach rounding level; a pass that changes nothing ends the loop).
     """
     n = model.n
     q, dq = x[:n], x[n : 2 * n]
     M = dyn.mass_matrix(model, q)
     d_hat0 = np.zeros(n) if d_hat0 is None else np.asarray(d_hat0, dtype=np.float64)
     z0 = observers.initial_state(gains.observer, M, dq, d_hat0)
+    h = sdf(constrained_quantities(x, ref[0], n), bounds).h
     gamma = np.zeros((3, n))
-    for j in range(3):
-        state = PaperState(gamma=gamma.copy(), z=z0)
-        _, _, diag = paper_law(t, x, ref, bounds, state, gains, model, 0.0)
-        gamma[j] = diag["alpha"][j] / sdf(constrained_quantities(x, ref[0], n), bounds).h[j + 1]
+    for _ in range(100):
+        previous = gamma.copy()
+        for j in range(3):
+            _, _, diag = paper_law(t, x, ref, bounds, PaperState(gamma.copy(), z0), gains,
+                                   model, 0.0)
+            gamma[j] = diag["alpha"][j] / h[j + 1]
+        if np.array_equal(gamma, previous):
+            break
     return PaperState(gamma=gamma, z=z0)
 
 

@@ -1,0 +1,127 @@
+"""The physics-in-the-loop runner: plants agree, statuses, held inputs, kept samples."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjmj import dynamics as dyn
+from fjmj.constraints import ConstantBounds
+from fjmj.disturbances import Constant, PaperDecay
+from fjmj.reproduction import run_scenario
+from fjmj.runner import make_plant, run_closed_loop
+from fjmj.scenario import load_scenario
+
+from .conftest import EPS
+
+SCEN = Path(__file__).resolve().parent.parent / "scenarios" / "paper_2link.toml"
+
+
+def test_mujoco_and_analytic_plants_agree_under_the_paper_law():
+    """Same law, same RK4 and dt: only rounding separates them. Rounding enters at c eps |x|
+    per step (c ~ 100 flops) and the closed loop amplified a 1e-8 perturbation by < 1e2 in
+    2 s, so after N = 2000 steps the bound is N c eps |x| 1e2 ≈ 5e-9 (measured: ~1e-15)."""
+    scen = load_scenario(SCEN, overrides=["run.duration=2.0"])
+    a = run_scenario(scen, plant="mujoco")
+    b = run_scenario(scen, plant="analytic")
+    assert a.status == b.status == "completed"
+    scale = max(1.0, np.abs(b["x"]).max())
+    bound = 2000 * 100 * EPS * scale * 1e2
+    assert np.abs(a["x"] - b["x"]).max() <= bound
+    assert np.abs(a["u"] - b["u"]).max() <= bound * 100  # u has gains up to ~1e2 on x
+
+
+class _Scripted:
+    """A controller that returns scripted torques (and raises on cue)."""
+
+    def __init__(self, n, *, value=0.0, nan_at=None, interrupt_at=None):
+        self.n, self.value, self.nan_at, self.interrupt_at, self.calls = n, value, nan_at, \
+            interrupt_at, 0
+
+    def diagnostic_shapes(self):
+        return {}
+
+    def reset(self, t, x, ref, bounds):
+        self.calls = 0
+
+    def __call__(self, t, x, ref, bounds, dt):
+        self.calls += 1
+        if self.interrupt_at is not None and self.calls == self.interrupt_at:
+            raise KeyboardInterrupt
+        if self.nan_at is not None and self.calls == self.nan_at:
+            return np.full(self.n, np.nan), {}
+        return np.full(self.n, self.value), {}
+
+
+class _Zero:
+    n = 2
+
+    def derivatives(self, t):
+        return np.zeros((5, 2))
+
+
+def _run(controller, *, bounds=5.0, d=0.0, duration=1.0, control_period=1e-3, plant="mujoco"):
+    scen = load_scenario(SCEN)
+    return run_closed_loop(make_plant(plant, scen.params, timestep=1e-3), controller,
+                           reference=_Zero(), constraints=ConstantBounds(n=2, lower=bounds,
+                                                                         upper=bounds),
+                           disturbance=Constant(n=2, level=d), x0=np.zeros(8),
+                           duration=duration, control_period=control_period)
+
+
+def test_constraint_violation_stops_with_details_and_keeps_samples():
+    # A 20 N·m torque swings the rotors past a 0.3 rad bound within a second.
+    res = _run(_Scripted(2, value=20.0), bounds=0.3)
+    assert res.status == "constraint_violated"
+    v = res.violation
+    assert v["amount"] > 0 and v["side"] == "upper" and v["joint"] in (1, 2)
+    assert v["state"] in ("z1", "x2", "x3", "x4")
+    assert "left its bounds" in res.message
+    k = res.n_samples - 1
+    assert res["t"][k] == pytest.approx(v["time"])
+    assert np.all(np.isfinite(res["x"][: k + 1]))
+    assert np.all(np.isnan(res["u"][k]))  # no control computed outside the region
+    assert np.min(res["margin"][k]) == pytest.approx(-v["amount"])
+    assert np.all(res["margin"][:k] > 0)
+
+
+def test_diverged_on_non_finite_control():
+    res = _run(_Scripted(2, nan_at=50))
+    assert res.status == "diverged" and "non-finite control" in res.message
+    assert res.n_samples == 50
+
+
+def test_interrupted_keeps_samples():
+    res = _run(_Scripted(2, interrupt_at=100))
+    assert res.status == "interrupted"
+    assert res.n_samples == 100
+    assert np.all(np.isfinite(res["x"][:100]))
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "analytic"])
+def test_control_period_holds_input_over_substeps(plant):
+    res = _run(_Scripted(2, value=1.0), control_period=4e-3, duration=0.2, plant=plant)
+    assert res.status == "completed" and res.n_samples == 50
+    np.testing.assert_allclose(np.diff(res["t"]), 4e-3, rtol=1e-12)
+    # One control step is 4 RK4 physics steps with u and d held.
+    scen = load_scenario(SCEN)
+    x = np.zeros(8)
+    for _ in range(4):
+        x = dyn.rk4_step(scen.params, x, np.ones(2), np.zeros(2), 1e-3)
+    np.testing.assert_allclose(res["x"][1], x, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="not a whole multiple"):
+        _run(_Scripted(2), control_period=1.5e-3)
+
+
+def test_same_scenario_same_result():
+    scen = load_scenario(SCEN, overrides=["run.duration=0.3"])
+    a, b = run_scenario(scen), run_scenario(scen)
+    np.testing.assert_array_equal(a["x"], b["x"])
+    np.testing.assert_array_equal(a["u"], b["u"])
+
+
+def test_disturbance_recorded_is_the_paper_signal():
+    scen = load_scenario(SCEN, overrides=["run.duration=0.1"])
+    res = run_scenario(scen)
+    np.testing.assert_array_equal(res["d"], np.array([PaperDecay(n=2).value(t)
+                                                      for t in res["t"]]))

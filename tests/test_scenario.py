@@ -1,0 +1,101 @@
+"""Strict scenario loader: the paper scenario, one-line errors naming file and key, overrides."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjmj import cli
+from fjmj.scenario import ScenarioError, load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCEN = ROOT / "scenarios" / "paper_2link.toml"
+
+
+def test_paper_scenario_is_section_4():
+    s = load_scenario(SCEN)
+    assert s.params.n == 2 and s.params.zero_angle == "down"
+    np.testing.assert_array_equal(s.gains.k, [[2.5, 2.5], [4.5, 4.5], [0.1, 0.15], [5, 25]])
+    np.testing.assert_array_equal(s.gains.r, np.full((4, 2), 0.001))
+    np.testing.assert_array_equal(s.gains.l, np.full((4, 2), 0.001))
+    np.testing.assert_array_equal(s.gains.omega, [[1e-3] * 2, [1.5e-3] * 2, [1e-4] * 2])
+    assert s.gains.lam == 0.8 and s.gains.observer.kind == "paper"
+    np.testing.assert_array_equal(s.constraints.evaluate(0).lower, np.full((4, 2), 5.0))
+    np.testing.assert_array_equal(s.reference.derivatives(np.pi / 2)[0], [0.5, 0.5])
+    np.testing.assert_array_equal(s.disturbance().value(1.0), [1.5, 1.5])
+    np.testing.assert_array_equal(s.x0(), np.zeros(8))
+    assert load_scenario(ROOT / "scenarios" / "paper_2link_horizontal.toml").params.zero_angle \
+        == "horizontal"
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("controller.bogus=1", "controller.bogus: expected no such key here (unknown key)"),
+        ("plant.timestep='fast'", "plant.timestep: expected a number, got str 'fast'"),
+        ("plant.timestep=-0.001", "plant.timestep: expected a number > 0, got -0.001"),
+        ("run.duration=nan", "run.duration: expected a finite number, got nan"),
+        ("run.control_period=0.0015", "run.control_period: expected a whole multiple of "
+                                      "plant.timestep = 0.001 s, got 0.0015"),
+        ("plant.timestep=0.09", "plant.timestep: expected a step below 2/ω_max"),
+        ("reference.kind='square'", "reference.kind: expected one of"),
+        ("controller.observer.kind='kalman'", "controller.observer.kind: expected one of"),
+        ("controller.H=0.5", "controller.H: expected a number > 1, got 0.5"),
+        ("reference.wobble=2", "reference.wobble: expected one of the keys of kind 'sine'"),
+        ("disturbance.0.scale=[1, 2, 3]", "disturbance[0]: scale: expected a scalar or 2 values"),
+        ("robot.zero_angle='up'", "robot.zero_angle: expected one of"),
+    ],
+)
+def test_bad_values_give_one_line_errors_naming_file_and_key(override, message):
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(SCEN, overrides=[override])
+    text = str(exc.value)
+    assert "\n" not in text
+    assert text.startswith(f"{SCEN}: ")
+    assert message in text
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("this is = = not toml")
+    with pytest.raises(ScenarioError, match=r"bad.toml: not valid TOML"):
+        load_scenario(bad)
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "missing.toml")
+
+
+def test_override_changes_value():
+    s = load_scenario(SCEN, overrides=["controller.H=5", "run.duration=3"])
+    assert s.gains.H == 5.0 and s.run.duration == 3.0
+
+
+def test_cli_validate_and_run(tmp_path, capsys):
+    assert cli.main(["validate", str(SCEN)]) == 0
+    assert "ok" in capsys.readouterr().out
+    assert cli.main(["validate", str(SCEN), "--set", "controller.bogus=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "controller.bogus" in err
+    out = tmp_path / "run"
+    assert cli.main(["run", str(SCEN), "--out", str(out), "--quiet",
+                     "--set", "run.duration=0.5"]) == 0
+    import json
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    assert {"fjmj", "mujoco", "numpy", "python"} <= set(summary["versions"])
+    assert (out / "figures" / "fig2_states_x1_x2.png").stat().st_size > 10000
+    # --strict turns a physical failure into exit 3 (tight bounds force a violation).
+    assert cli.main(["run", str(SCEN), "--out", str(out), "--quiet", "--strict",
+                     "--set", "run.duration=2", "--set", "constraints.lower=0.05",
+                     "--set", "constraints.upper=0.05"]) == 3
+
+
+def test_reproduction_writes_table_and_figures(tmp_path):
+    short = tmp_path / "paper_2link.toml"
+    short.write_text(SCEN.read_text().replace("duration = 20.0", "duration = 0.3"))
+    assert cli.main(["reproduce", "--out", str(tmp_path / "docs"), "--scenario",
+                     str(short)]) == 0
+    text = (tmp_path / "docs" / "reproduction.md").read_text()
+    assert "| 1. every state stays inside its constraints" in text
+    assert "omega*_2 > 0" in text
+    assert len(list((tmp_path / "docs" / "figures").glob("fig*.png"))) == 6
