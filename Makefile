@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 export MUJOCO_GL ?= disable
 
-.PHONY: demo test lint check clean
+.PHONY: demo test lint check reproduce clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -13,7 +13,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/fjmj check
+	$(BIN)/fjmj run scenarios/paper_2link.toml
+
+reproduce: $(STAMP)
+	$(BIN)/fjmj reproduce --out docs
 
 check: $(STAMP)
 	$(BIN)/fjmj check

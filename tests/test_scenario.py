@@ -99,3 +99,9 @@ def test_reproduction_writes_table_and_figures(tmp_path):
     assert "| 1. every state stays inside its constraints" in text
     assert "omega*_2 > 0" in text
     assert len(list((tmp_path / "docs" / "figures").glob("fig*.png"))) == 6
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.name)
+def test_every_committed_scenario_validates(path):
+    scen = load_scenario(path)
+    assert scen.run.duration > 0
