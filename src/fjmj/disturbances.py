@@ -15,17 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def _vec(value: object, n: int, name: str) -> np.ndarray:
-    try:
-        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
-    except ValueError:
-        raise ValueError(f"{name}: expected a scalar or {n} values (one per joint), "
-                         f"got {np.shape(value)[0] if np.ndim(value) else value}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
-    arr.setflags(write=False)
-    return arr
+from fjmj.params import per_joint as _vec
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

@@ -31,6 +31,19 @@ def _vector(name: str, value: object, n: int | None) -> np.ndarray:
     return arr
 
 
+def per_joint(value: object, n: int, name: str) -> np.ndarray:
+    """A scalar or n values as a read-only (n,) float64 vector, or a ValueError naming `name`."""
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+    except ValueError:
+        raise ValueError(f"{name}: expected a scalar or {n} values (one per joint), "
+                         f"got {np.shape(value)[0] if np.ndim(value) else value}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
 def _positive(name: str, arr: np.ndarray) -> None:
     if np.any(arr <= 0.0):
         raise ValueError(f"{name}: every value must be > 0, got {arr.tolist()}")
