@@ -24,3 +24,13 @@ def test_unknown_choice_exits_2():
     with pytest.raises(SystemExit) as exc:
         cli.main(["export-model", "--placement", "bogus"])
     assert exc.value.code == 2
+
+
+def test_export_model_from_scenario(tmp_path):
+    from pathlib import Path
+
+    scen = Path(__file__).resolve().parent.parent / "scenarios" / "paper_2link.toml"
+    out = tmp_path / "s.xml"
+    assert cli.main(["export-model", "--scenario", str(scen), "-o", str(out)]) == 0
+    assert out.read_text() == mjcf.to_xml_string(paper_2link())
+    assert cli.main(["export-model", "--scenario", str(tmp_path / "none.toml")]) == 2

@@ -43,13 +43,16 @@ def _params_from_args(args: argparse.Namespace):
 
 
 def cmd_export_model(args: argparse.Namespace) -> int:
-    """Write the MJCF of a preset."""
+    """Write the MJCF of a preset, or of a scenario's robot and plant."""
     from fjmj import mjcf
 
-    params = _params_from_args(args)
-    if not args.timestep > 0:
-        raise UserError(f"--timestep: expected a value > 0 s, got {args.timestep}")
-    xml = mjcf.to_xml_string(params, timestep=args.timestep, integrator=args.integrator)
+    if args.scenario is not None:
+        xml = _load(args.scenario, []).mjcf_xml()
+    else:
+        params = _params_from_args(args)
+        if not args.timestep > 0:
+            raise UserError(f"--timestep: expected a value > 0 s, got {args.timestep}")
+        xml = mjcf.to_xml_string(params, timestep=args.timestep, integrator=args.integrator)
     if args.output in (None, "-"):
         sys.stdout.write(xml)
     else:
@@ -165,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mass-distribution", default="point", choices=MASS_DISTRIBUTIONS)
     p.add_argument("--timestep", type=float, default=mjcf.DEFAULT_TIMESTEP, help="s")
     p.add_argument("--integrator", default="RK4", choices=mjcf.INTEGRATORS)
+    p.add_argument("--scenario", default=None, help="take robot and plant from this TOML file")
     p.add_argument("-o", "--output", default=None, help="output file (default: stdout)")
     p.set_defaults(func=cmd_export_model)
 
