@@ -303,9 +303,7 @@ def check_energy(params: RobotParams, case: str, *, duration: float = 2.0,
     plant.reset(x0)
     em = []
     for _ in range(steps):
-        plant.step()
-        # After an RK4 step data.energy belongs to the last RK stage; recompute it for the state.
-        mujoco.mj_forward(plant.model, plant.data)
+        plant.step()  # refreshes data.energy, which mj_step leaves at its last RK stage
         em.append(float(np.sum(plant.data.energy)))
     plant.reset(x0)
     em = np.array(em) - float(np.sum(plant.data.energy))

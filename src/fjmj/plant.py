@@ -97,7 +97,7 @@ class MujocoPlant:
         )
 
     def measured_state(self) -> np.ndarray:
-        """The state (4n,) as the jointpos/jointvel sensors report it (as of the last step)."""
+        """The state (4n,) as the jointpos/jointvel sensors report it."""
         return self.data.sensordata[self.state_sensor_adr]
 
     def set_ctrl(self, u: np.ndarray) -> None:
@@ -129,8 +129,14 @@ class MujocoPlant:
         self.data.xfrc_applied[:] = 0.0
 
     def step(self, nstep: int = 1) -> None:
-        """Advance MuJoCo by nstep physics steps with ctrl and xfrc_applied held."""
+        """Advance MuJoCo by nstep physics steps with ctrl and xfrc_applied held.
+
+        mj_step evaluates sensors (and energy, xaxis, site positions) before integrating, so
+        afterwards they describe the previous state; the closing mj_forward brings them to the
+        new state without changing it.
+        """
         mujoco.mj_step(self.model, self.data, nstep)
+        mujoco.mj_forward(self.model, self.data)
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (only those with a non-zero count)."""

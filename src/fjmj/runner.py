@@ -12,7 +12,6 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from fjmj import dynamics as dyn
@@ -62,24 +61,12 @@ class AnalyticPlant:
         return {}
 
 
-class _MujocoSensing(MujocoPlant):
-    """MuJoCo plant whose sensors are refreshed after each step.
-
-    mj_step evaluates the sensors before integrating, so after it `sensordata` describes the
-    previous state; `mj_forward` brings sensors, xaxis and site positions to the new state.
-    """
-
-    def step(self, nstep: int = 1) -> None:
-        mujoco.mj_step(self.model, self.data, nstep)
-        mujoco.mj_forward(self.model, self.data)
-
-
 def make_plant(kind: str, params: RobotParams, *, timestep: float, integrator: str = "RK4",
                ctrl_limit: np.ndarray | None = None):
     """A plant of `kind` "mujoco" or "analytic"."""
     if kind == "mujoco":
-        return _MujocoSensing(params, timestep=timestep, integrator=integrator,
-                              ctrl_limit=ctrl_limit)
+        return MujocoPlant(params, timestep=timestep, integrator=integrator,
+                           ctrl_limit=ctrl_limit)
     if kind == "analytic":
         if integrator != "RK4":
             raise ValueError("plant: the analytic plant integrates with RK4 only")
