@@ -31,9 +31,9 @@ def _rows(value: object, rows: int, n: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 1 and arr.shape[0] == rows:
         arr = arr[:, None]
-    if arr.ndim > 2 or (arr.ndim >= 1 and arr.shape[0] != rows and arr.ndim == 2) or (
-        arr.ndim == 2 and arr.shape[1] not in (1, n)
-    ) or (arr.ndim == 1):
+    accepted = arr.ndim == 0 or (arr.ndim == 2 and arr.shape[0] == rows
+                                 and arr.shape[1] in (1, n))
+    if not accepted:
         raise ValueError(f"{name}: expected a scalar, {rows} values or a {rows}x{n} table, "
                          f"got shape {arr.shape}")
     arr = np.broadcast_to(arr, (rows, n)).copy()
