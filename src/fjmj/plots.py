@@ -8,10 +8,23 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 
 from fjmj.runner import RunResult
 
 STATE_LABELS = [("x_{1%d}", "rad"), ("x_{2%d}", "rad/s"), ("x_{3%d}", "rad"), ("x_{4%d}", "rad/s")]
+
+
+def _finish(fig, axes, title: str):
+    """Legend and grid on every axis, time label on the bottom row, title, tight layout."""
+    for ax in np.ravel(axes):
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in np.atleast_2d(axes)[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
 
 
 def _state_figure(result: RunResult, rows: tuple[int, int], title: str):
@@ -31,13 +44,7 @@ def _state_figure(result: RunResult, rows: tuple[int, int], title: str):
             ax.plot(t, lower, "r:", lw=1, label="bounds")
             ax.plot(t, upper, "r:", lw=1)
             ax.set_ylabel(f"{name} [{unit}]")
-            ax.legend(loc="upper right", fontsize=8)
-            ax.grid(alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, axes, title)
 
 
 def _series_figure(result: RunResult, key: str, symbol: str, steps: list[int], title: str):
@@ -51,12 +58,7 @@ def _series_figure(result: RunResult, key: str, symbol: str, steps: list[int], t
         for i in range(n):
             ax.plot(t, data[:, r, i], lw=1.1, label=f"${symbol}_{{{j},{i + 1}}}$")
         ax.set_ylabel(f"${symbol}_{{{j}}}$")
-        ax.legend(loc="upper right", fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, axes, title)
 
 
 def _disturbance_figure(result: RunResult, title: str, extra: dict[str, RunResult] | None):
@@ -72,12 +74,7 @@ def _disturbance_figure(result: RunResult, title: str, extra: dict[str, RunResul
             ax.plot(other["t"], other["diag/d_hat"][:, i], lw=1.0, ls="--",
                     label=f"$\\hat d_{i + 1}$ ({name})")
         ax.set_ylabel("N·m")
-        ax.legend(loc="upper right", fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, axes, title)
 
 
 def _input_figure(result: RunResult, title: str):
@@ -85,13 +82,8 @@ def _input_figure(result: RunResult, title: str):
     fig, ax = plt.subplots(figsize=(9, 3.2))
     for i in range(u.shape[1]):
         ax.plot(t, u[:, i], lw=1.1, label=f"$u_{i + 1}$")
-    ax.set_xlabel("t [s]")
     ax.set_ylabel("N·m")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, ax, title)
 
 
 def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
