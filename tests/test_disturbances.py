@@ -6,7 +6,7 @@ import pytest
 
 from fjmj import crosscheck as cc
 from fjmj import disturbances as dist
-from fjmj import dynamics as dyn
+from fjmj import kinematics as kin
 from fjmj.params import paper_2link
 from fjmj.plant import MujocoPlant
 
@@ -76,26 +76,55 @@ def test_torque_couple_is_exactly_d_on_link_joints(placement, n):
     np.testing.assert_allclose(qfrc, expected, rtol=0, atol=tol)
 
 
-def test_tip_force_wrench_matches_mj_applyFT():
-    plant = MujocoPlant(paper_2link())
-    plant.reset(np.array([0.4, -0.7, 0, 0, 0, 0, 0, 0]))
-    force = np.array([1.5, 0.0, -2.0])
-    plant.add_tip_force(1, force)
+@pytest.mark.parametrize(("n", "link"), [(2, 0), (2, 1), (5, 3)])
+def test_tip_forces_match_mj_applyFT_and_kinematics(n, link):
+    rng = np.random.default_rng(10 + n + link)
+    p = paper_2link() if n == 2 else cc.random_params(rng, n)
+    plant = MujocoPlant(p)
+    x = cc.random_state(rng, n)
+    plant.reset(x)
+    forces = np.zeros((n, 3))
+    forces[link] = rng.normal(0, 2, 3)
+    plant.set_joint_disturbance(np.zeros(n))
+    plant.set_tip_forces(forces)
     mujoco.mj_forward(plant.model, plant.data)
     acc = plant.data.qacc.copy()
     plant.clear_disturbances()
     qfrc = np.zeros(plant.model.nv)
-    body = plant.link_bodies[1]
-    mujoco.mj_applyFT(plant.model, plant.data, force, np.zeros(3),
-                      plant.data.site_xpos[plant.tip_sites[1]], body, qfrc)
+    mujoco.mj_applyFT(plant.model, plant.data, forces[link], np.zeros(3),
+                      plant.data.site_xpos[plant.tip_sites[link]], plant.link_bodies[link], qfrc)
     plant.data.qfrc_applied[:] = qfrc
     mujoco.mj_forward(plant.model, plant.data)
     np.testing.assert_allclose(acc, plant.data.qacc, rtol=0, atol=64 * EPS * np.abs(acc).max())
-    # And it equals Jᵀ F of the analytic tip position: link 1 tip moves with both joints.
-    q = np.array([0.4, -0.7])
-    phi = dyn.absolute_angles(plant.params, q)
-    lever = plant.params.length
-    Jx = [-(lever[0] * np.sin(phi[0]) + lever[1] * np.sin(phi[1])), -lever[1] * np.sin(phi[1])]
-    Jz = [lever[0] * np.cos(phi[0]) + lever[1] * np.cos(phi[1]), lever[1] * np.cos(phi[1])]
-    tau = np.array(Jx) * force[0] + np.array(Jz) * force[2]
-    np.testing.assert_allclose(qfrc[plant.link_dof], tau, rtol=0, atol=64 * EPS * 5)
+    # MuJoCo's generalised force equals J_tip^T F of the analytic kinematics (no MuJoCo there);
+    # both sum at most n products of lengths and forces: a few eps of |l||F| per term.
+    tau = kin.tip_force_torque(p, x[:n], link, forces[link])
+    scale = p.length.sum() * np.abs(forces).max()
+    np.testing.assert_allclose(qfrc[plant.link_dof], tau, rtol=0, atol=16 * n * EPS * scale)
+
+
+def test_joint_positions_match_mujoco_sites():
+    rng = np.random.default_rng(3)
+    for n, zero in [(2, "down"), (4, "horizontal")]:
+        p = paper_2link(zero_angle=zero) if n == 2 else cc.random_params(rng, n).replace(
+            zero_angle=zero)
+        plant = MujocoPlant(p)
+        x = cc.random_state(rng, n)
+        plant.reset(x)
+        pos = kin.joint_positions(p, x[:n])
+        scale = p.length.sum()
+        np.testing.assert_allclose(pos[1:], plant.data.site_xpos[plant.tip_sites], rtol=0,
+                                   atol=16 * n * EPS * scale)
+        np.testing.assert_allclose(pos[:-1], plant.data.xanchor[plant.link_joint_ids], rtol=0,
+                                   atol=16 * n * EPS * scale)
+
+
+def test_tip_force_window():
+    f = dist.TipForce(n=2, link=2, force=[1.0, 0.0, -2.0], start=1.0, stop=2.0)
+    assert np.array_equal(f.force_at(0.999), np.zeros(3))
+    assert np.array_equal(f.force_at(1.0), [1.0, 0.0, -2.0])
+    assert np.array_equal(f.force_at(2.0), np.zeros(3))
+    total = dist.tip_forces((f, f), 2, 1.5)
+    assert np.array_equal(total, [[0, 0, 0], [2.0, 0.0, -4.0]])
+    with pytest.raises(ValueError, match="link"):
+        dist.TipForce(n=2, link=3)

@@ -3,7 +3,7 @@
 A joint-space disturbance d_i is applied as a torque couple: +d_i·axis_i on link i and -d_i·axis_i
 on its parent (nothing for the world). In generalised coordinates this is exactly d on the link
 joints and zero elsewhere. A Cartesian force at a tip site becomes the equivalent wrench at the
-body's COM (MuJoCo applies xfrc_applied at xipos).
+body's COM (MuJoCo applies xfrc_applied at xipos): see `MujocoPlant.set_tip_forces`.
 
 Signals are frozen dataclasses with ``value(t)`` and ``rate(t)``, each returning shape (n,);
 `SIGNALS` is the plain-dict registry by ``kind``.
@@ -138,6 +138,47 @@ class BandLimitedNoise:
         return self._amp() * (w * np.cos(w * t + self._phase)).sum(axis=1)
 
 
+@dataclass(frozen=True, eq=False, kw_only=True)
+class TipForce:
+    """A Cartesian force at the tip of one link, world frame, on for start <= t < stop.
+
+    On MuJoCo it is applied as a force at the tip site (the equivalent COM wrench in
+    xfrc_applied); its joint-space effect is J_tip^T F (`kinematics.tip_force_torque`).
+    """
+
+    n: int  # number of joints
+    link: int = 1  # 1-based link whose tip is pushed
+    force: np.ndarray | float = 0.0  # (3,) N, world frame (x, y, z); the arm moves in x-z
+    start: float = 0.0  # s, switched on
+    stop: float = float("inf")  # s, switched off
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.link <= self.n:
+            raise ValueError(f"link: expected 1..{self.n}, got {self.link}")
+        force = np.broadcast_to(np.asarray(self.force, dtype=np.float64), (3,)).copy()
+        if not np.all(np.isfinite(force)):
+            raise ValueError("force: expected 3 finite numbers (N)")
+        force.setflags(write=False)
+        object.__setattr__(self, "force", force)
+        if not self.start < self.stop:
+            raise ValueError(f"start: expected start < stop, got {self.start} >= {self.stop}")
+
+    def force_at(self, t: float) -> np.ndarray:
+        """F(t), (3,) N."""
+        return self.force.copy() if self.start <= t < self.stop else np.zeros(3)
+
+
+def tip_forces(parts: tuple, n: int, t: float) -> np.ndarray:
+    """Sum of the `TipForce` parts at t, per link: (n, 3) N."""
+    out = np.zeros((n, 3))
+    for part in parts:
+        out[part.link - 1] += part.force_at(t)
+    return out
+
+
+#: Cartesian disturbances, by ``kind`` (kept apart from the joint-space `SIGNALS`).
+CARTESIAN = {"tip_force": TipForce}
+
 SIGNALS = {
     "paper": PaperDecay,
     "constant": Constant,
@@ -189,8 +230,3 @@ def joint_couple_wrenches(
     inner = parent_bodies > 0
     # Parents are distinct bodies, so fancy-index subtraction is safe.
     xfrc[parent_bodies[inner], 3:6] -= torque[inner]
-
-
-def tip_force_wrench(force: np.ndarray, point: np.ndarray, com: np.ndarray) -> np.ndarray:
-    """Wrench (6,) at the body COM equivalent to `force` (3,) N applied at `point` (3,) m."""
-    return np.concatenate([force, np.cross(point - com, force)])

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 
 from fjmj import mjcf
-from fjmj.disturbances import joint_couple_wrenches, tip_force_wrench
+from fjmj.disturbances import joint_couple_wrenches
 from fjmj.params import RobotParams
 
 
@@ -115,14 +115,17 @@ class MujocoPlant:
             self.data.xfrc_applied,
         )
 
-    def add_tip_force(self, link: int, force: np.ndarray) -> None:
-        """Add a Cartesian force (3,) N, world frame, at the tip site of `link`, as a COM wrench."""
-        body = self.link_bodies[link]
-        wrench = tip_force_wrench(
-            np.asarray(force, dtype=np.float64), self.data.site_xpos[self.tip_sites[link]],
-            self.data.xipos[body],
-        )
-        self.data.xfrc_applied[body] += wrench
+    def set_tip_forces(self, forces: np.ndarray) -> None:
+        """Apply world-frame forces (n, 3) N at the link tips; call after set_joint_disturbance.
+
+        Writes the force part of each link body's xfrc_applied row and adds the moment of the
+        force about the body COM to its torque part (which set_joint_disturbance overwrote).
+        """
+        forces = np.asarray(forces, dtype=np.float64)
+        d = self.data
+        lever = d.site_xpos[self.tip_sites] - d.xipos[self.link_bodies]
+        d.xfrc_applied[self.link_bodies, :3] = forces
+        d.xfrc_applied[self.link_bodies, 3:] += np.cross(lever, forces)
 
     def clear_disturbances(self) -> None:
         """Zero xfrc_applied."""

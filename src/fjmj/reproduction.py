@@ -13,7 +13,7 @@ import numpy as np
 from fjmj import __version__, metrics, observers, plots
 from fjmj.constraints import Bounds, constrained_quantities
 from fjmj.controllers.paper import design_conditions, sdf
-from fjmj.runner import RunResult, run_closed_loop
+from fjmj.runner import RunResult
 from fjmj.scenario import Scenario, load_scenario
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_2link.toml"
@@ -22,11 +22,7 @@ DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_2l
 def run_scenario(scen: Scenario, *, plant: str | None = None,
                  progress: Callable[[float], None] | None = None) -> RunResult:
     """Run a scenario on its plant (or on `plant`, "mujoco" or "analytic")."""
-    return run_closed_loop(
-        scen.build_plant(kind=plant), scen.build_controller(), reference=scen.reference,
-        constraints=scen.constraints, disturbance=scen.disturbance(), x0=scen.x0(),
-        duration=scen.run.duration, control_period=scen.run.control_period, progress=progress,
-    )
+    return scen.simulate(plant=plant, progress=progress)
 
 
 def with_observer(scen: Scenario, kind: str, gain: float = 1.0) -> Scenario:

@@ -18,7 +18,7 @@ import numpy as np
 from fjmj import constraints as cons
 from fjmj import disturbances as dist
 from fjmj import dynamics as dyn
-from fjmj import mjcf, observers, references
+from fjmj import mjcf, observers, references, sensors
 from fjmj.controllers.paper import PaperController, PaperGains
 from fjmj.params import MASS_DISTRIBUTIONS, PRESETS, ROTOR_PLACEMENTS, ZERO_ANGLES, RobotParams
 
@@ -53,6 +53,19 @@ class RunConfig:
     x0: tuple[float, ...] | None = None  # (4n,) initial (q, q̇, θ, θ̇); None: zeros
 
 
+#: What `fjmj run` can write besides summary.json (always written).
+OUTPUTS = ("mcap", "rrd", "figures")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """What a run writes, and at which rates."""
+
+    outputs: tuple[str, ...] = OUTPUTS  # subset of OUTPUTS
+    display_rate: float = 100.0  # Hz, JSON channels of the MCAP (<= the control rate)
+    view_rate: float = 50.0  # Hz, 3D arm (MCAP transforms, Rerun transforms)
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A loaded scenario."""
@@ -63,11 +76,14 @@ class Scenario:
     params: RobotParams
     plant: PlantConfig
     reference: Any  # a references.REFERENCES instance
-    disturbances: tuple  # of disturbances.SIGNALS instances
+    disturbances: tuple  # of disturbances.SIGNALS instances (joint space)
+    tip_forces: tuple  # of disturbances.CARTESIAN instances (forces at link tips)
     constraints: Any  # a constraints.CONSTRAINTS instance
     controller_kind: str  # key of CONTROLLERS
     gains: Any  # the controller's parameter dataclass
     run: RunConfig
+    sensors: sensors.SensorModel
+    record: RecordConfig
 
     def x0(self) -> np.ndarray:
         """(4n,) initial state."""
@@ -85,6 +101,18 @@ class Scenario:
         limit = None if self.plant.ctrl_limit is None else np.array(self.plant.ctrl_limit)
         return make_plant(kind or self.plant.kind, self.params, timestep=self.plant.timestep,
                           integrator=self.plant.integrator, ctrl_limit=limit)
+
+    def simulate(self, *, plant: str | None = None, progress=None, on_block=None):
+        """Run this scenario (on `plant` "mujoco"/"analytic" if given); a `RunResult`."""
+        from fjmj.runner import run_closed_loop
+
+        return run_closed_loop(
+            self.build_plant(kind=plant), self.build_controller(), reference=self.reference,
+            constraints=self.constraints, disturbance=self.disturbance(), x0=self.x0(),
+            duration=self.run.duration, control_period=self.run.control_period,
+            sensors=self.sensors, tip_force_parts=self.tip_forces, progress=progress,
+            on_block=on_block,
+        )
 
     def build_controller(self):
         """A fresh controller instance for one run."""
@@ -299,10 +327,17 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> S
     dist_list = root.raw("disturbance", [])
     if not isinstance(dist_list, list):
         raise root.error("disturbance", "an array of tables ([[disturbance]])")
-    disturbances = tuple(
-        _variant(_Table(item, f"disturbance[{i}]", file), dist.SIGNALS, n)
-        for i, item in enumerate(dist_list)
-    )
+    seed = _peek_seed(root)
+    joint_parts, tip_parts = [], []
+    for i, item in enumerate(dist_list):
+        table = _Table(item, f"disturbance[{i}]", file)
+        kind = item.get("kind") if isinstance(item, dict) else None
+        if kind in dist.CARTESIAN:
+            tip_parts.append(_variant(table, dist.CARTESIAN, n))
+        else:
+            extra = {"seed": seed} if kind == "noise" and "seed" not in item else None
+            joint_parts.append(_variant(table, {**dist.SIGNALS, **dist.CARTESIAN}, n,
+                                        extra=extra))
     constraints = _variant(root.table("constraints", required=True), cons.CONSTRAINTS, n)
     controller_kind, gains = _controller(root.table("controller", required=True), n)
 
@@ -321,10 +356,60 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> S
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise root.error("run.control_period", f"a whole multiple of plant.timestep = "
                          f"{plant.timestep:g} s, got {run.control_period:g}")
+    sensor_model = _sensors(root.table("sensors"), n, run.seed)
+    record = _record(root.table("record"), 1.0 / run.control_period)
     root.finish()
     return Scenario(name=Path(file).stem, source=file, text=text, params=params, plant=plant,
-                    reference=reference, disturbances=disturbances, constraints=constraints,
-                    controller_kind=controller_kind, gains=gains, run=run)
+                    reference=reference, disturbances=tuple(joint_parts),
+                    tip_forces=tuple(tip_parts), constraints=constraints,
+                    controller_kind=controller_kind, gains=gains, run=run,
+                    sensors=sensor_model, record=record)
+
+
+def _peek_seed(root: _Table) -> int:
+    """run.seed before the run section is parsed (disturbances take it as their default)."""
+    run = root.data.get("run", {})
+    seed = run.get("seed", 0) if isinstance(run, dict) else 0
+    return seed if isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0 else 0
+
+
+def _sensors(table: _Table, n: int, seed: int) -> sensors.SensorModel:
+    """[sensors]: <quantity>_noise (std) and <quantity>_resolution (step) per state block."""
+    noise = np.zeros((4, n))
+    resolution = np.zeros((4, n))
+    for j, (name, unit) in enumerate(zip(sensors.QUANTITIES, sensors.UNITS, strict=True)):
+        for key, out in ((f"{name}_noise", noise), (f"{name}_resolution", resolution)):
+            value = table.numbers(key)
+            if value is None:
+                continue
+            if value.ndim > 1 or (value.ndim == 1 and value.shape[0] != n):
+                raise table.error(key, f"a number or a list of {n} numbers ({unit})")
+            if np.any(value < 0):
+                raise table.error(key, f"numbers >= 0 ({unit}), got {value.tolist()}")
+            out[j] = value
+    table.finish()
+    return sensors.SensorModel(n=n, noise=noise, resolution=resolution, seed=seed)
+
+
+def _record(table: _Table, control_rate: float) -> RecordConfig:
+    """[record]: outputs, display_rate and view_rate (each must divide the control rate)."""
+    outputs = table.raw("outputs", list(OUTPUTS))
+    if not isinstance(outputs, list) or not all(isinstance(o, str) for o in outputs):
+        raise table.error("outputs", f"a list of strings from {', '.join(map(repr, OUTPUTS))}")
+    for item in outputs:
+        if item not in OUTPUTS:
+            raise table.error("outputs", f"names from {', '.join(map(repr, OUTPUTS))}, "
+                              f"got {item!r}")
+    rates = {}
+    for key, default in (("display_rate", 100.0), ("view_rate", 50.0)):
+        rate = table.number(key, min(default, control_rate), low=0.0, low_open=True)
+        ratio = control_rate / rate
+        if rate > control_rate * (1 + 1e-12) or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise table.error(key, f"a rate that divides the control rate {control_rate:g} Hz "
+                              f"(control rate / k for a whole k >= 1), got {rate:g}")
+        rates[key] = rate
+    table.finish()
+    return RecordConfig(outputs=tuple(dict.fromkeys(outputs)), **rates)
 
 
 def apply_override(data: dict, assignment: str, *, file: str) -> None:

@@ -1,0 +1,57 @@
+"""Sensor model: seeded Gaussian noise and quantization of the measured state y = Q(x + n).
+
+The controller sees y; constraints and metrics use the true state x. Noise is drawn once per
+run, for every control step, from a `numpy.random.Generator` seeded by the scenario's seed, so
+the same scenario and seed give the same measurements.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+QUANTITIES = ("q", "dq", "theta", "dtheta")  # the four blocks of x, in order
+UNITS = ("rad", "rad/s", "rad", "rad/s")
+#: Distinct stream of the scenario seed for sensor noise (disturbances use the seed itself).
+NOISE_STREAM = 1
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class SensorModel:
+    """Per-quantity noise standard deviation and quantization step (0 = off)."""
+
+    n: int  # number of joints
+    noise: np.ndarray | float = 0.0  # (4, n) std of q, q̇, θ, θ̇ (rad, rad/s)
+    resolution: np.ndarray | float = 0.0  # (4, n) quantization step (rad, rad/s); 0 = none
+    seed: int = 0  # the scenario's seed
+
+    def __post_init__(self) -> None:
+        for name in ("noise", "resolution"):
+            arr = np.broadcast_to(np.asarray(getattr(self, name), dtype=np.float64),
+                                  (4, self.n)).copy()
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ValueError(f"{name}: expected finite values >= 0")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def ideal(self) -> bool:
+        """True when y = x exactly (no noise, no quantization)."""
+        return not (np.any(self.noise) or np.any(self.resolution))
+
+    def noise_samples(self, steps: int) -> np.ndarray:
+        """Additive noise for every control step, (steps, 4n); zeros when there is no noise."""
+        if not np.any(self.noise):
+            return np.zeros((steps, 4 * self.n))
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, NOISE_STREAM]))
+        return rng.standard_normal((steps, 4 * self.n)) * self.noise.reshape(-1)
+
+    def measure(self, x: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """y = Δ round((x + noise) / Δ) where Δ > 0, else x + noise; all shapes (4n,)."""
+        y = x + noise
+        step = self.resolution.reshape(-1)
+        on = step > 0
+        if np.any(on):
+            y[on] = step[on] * np.round(y[on] / step[on])
+        return y
