@@ -44,6 +44,22 @@ def test_paper_scenario_is_section_4():
         ("reference.wobble=2", "reference.wobble: expected one of the keys of kind 'sine'"),
         ("disturbance.0.scale=[1, 2, 3]", "disturbance[0]: scale: expected a scalar or 2 values"),
         ("robot.zero_angle='up'", "robot.zero_angle: expected one of"),
+        ("bogus_section.a=1", "bogus_section: expected no such key here (unknown key)"),
+        ("run.duration=inf", "run.duration: expected a finite number, got inf"),
+        ("run.seed=-1", "run.seed: expected an integer >= 0, got -1"),
+        ("plant.integrator='leapfrog'", "plant.integrator: expected one of"),
+        ("controller.kind='pid'", "controller.kind: expected one of 'paper'"),
+        ("sensors.q_noise=-0.1", "sensors.q_noise: expected numbers >= 0 (rad)"),
+        ("sensors.dq_noise=[1, 2, 3]", "sensors.dq_noise: expected a number or a list of 2"),
+        ("sensors.q_bias=0.1", "sensors.q_bias: expected no such key here (unknown key)"),
+        ("record.outputs=['mcap', 'avi']", "record.outputs: expected names from 'mcap'"),
+        ("record.outputs='mcap'", "record.outputs: expected a list of strings"),
+        ("record.display_rate=300", "record.display_rate: expected a rate that divides the "
+                                    "control rate 1000 Hz"),
+        ("record.view_rate=2000", "record.view_rate: expected a rate that divides"),
+        ("record.view_rate=0", "record.view_rate: expected a number > 0, got 0"),
+        ("disturbance.0.kind='gust'", "disturbance[0].kind: expected one of 'constant', "
+                                      "'noise', 'paper', 'sinusoid', 'step', 'tip_force'"),
     ],
 )
 def test_bad_values_give_one_line_errors_naming_file_and_key(override, message):
@@ -53,6 +69,51 @@ def test_bad_values_give_one_line_errors_naming_file_and_key(override, message):
     assert "\n" not in text
     assert text.startswith(f"{SCEN}: ")
     assert message in text
+
+
+def test_sensors_record_and_tip_forces(tmp_path):
+    text = SCEN.read_text() + """
+[[disturbance]]
+kind = "tip_force"
+link = 2
+force = [0.0, 0.0, -1.5]
+start = 1.0
+
+[sensors]
+q_noise = 1e-4
+theta_resolution = [0.001, 0.002]
+
+[record]
+outputs = ["mcap"]
+display_rate = 50.0
+view_rate = 25
+"""
+    path = tmp_path / "extended.toml"
+    path.write_text(text)
+    s = load_scenario(path)
+    assert len(s.disturbances) == 1 and len(s.tip_forces) == 1
+    assert s.tip_forces[0].link == 2 and np.array_equal(s.tip_forces[0].force, [0, 0, -1.5])
+    assert s.sensors.noise[0].tolist() == [1e-4, 1e-4] and not s.sensors.noise[1:].any()
+    assert s.sensors.resolution[2].tolist() == [0.001, 0.002] and s.sensors.seed == 0
+    assert s.record.outputs == ("mcap",) and s.record.display_rate == 50.0
+    assert s.record.view_rate == 25.0
+    defaults = load_scenario(SCEN)
+    assert defaults.sensors.ideal and defaults.record.outputs == ("mcap", "rrd", "figures")
+    with pytest.raises(ScenarioError, match=r"disturbance\[1\]: link: expected 1..2, got 3"):
+        load_scenario(path, overrides=["disturbance.1.link=3"])
+
+
+def test_seeded_noise_is_reproducible_and_seed_dependent():
+    def measured(seed: int) -> np.ndarray:
+        s = load_scenario(SCEN, overrides=["run.duration=0.05", f"run.seed={seed}",
+                                           "sensors.q_noise=0.01", "sensors.dq_resolution=0.1"])
+        return s.simulate(plant="analytic")["y"]
+
+    a, b, c = measured(3), measured(3), measured(4)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    # Quantised velocities are whole multiples of the 0.1 rad/s step (to rounding of k·0.1).
+    dq = a[:, 2:4]
+    np.testing.assert_allclose(dq, 0.1 * np.round(dq / 0.1), rtol=0, atol=1e-15)
 
 
 def test_not_toml_and_missing_file(tmp_path):

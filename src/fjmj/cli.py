@@ -79,15 +79,11 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool = True) -> dict:
-    """Run a scenario and write summary.json and figures/*.png into `out`; return the summary."""
-    import platform
-
-    import mujoco
-    import numpy as np
+    """Run a scenario; write run.mcap, run.rrd, summary.json and figures/*.png into `out`."""
     from tqdm import tqdm
 
-    from fjmj import __version__, metrics, plots
-    from fjmj.reproduction import run_scenario
+    from fjmj import metrics, plots
+    from fjmj.recording.session import record_scenario, versions
 
     bar = tqdm(total=scen.run.duration, unit="sim s", disable=not show_progress,
                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}, {postfix}]")
@@ -99,11 +95,15 @@ def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool
         elapsed = bar.format_dict["elapsed"] or 1e-9
         bar.set_postfix_str(f"RTF {t / elapsed:.2f}x")
 
-    result = run_scenario(scen, plant=plant, progress=progress)
-    bar.close()
+    try:
+        recorded = record_scenario(scen, out, plant=plant, progress=progress)
+    finally:
+        bar.close()
+    result = recorded.result
     met = metrics.compute(result)
-    out.mkdir(parents=True, exist_ok=True)
-    plots.plot_run(result, out / "figures", title=scen.name)
+    figures = []
+    if "figures" in scen.record.outputs:
+        figures = plots.plot_run(result, out / "figures", title=scen.name)
     summary = {
         "scenario": scen.source,
         "plant": result.plant,
@@ -112,9 +112,14 @@ def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool
         "violation": result.violation,
         "metrics": met.as_dict(),
         "claims": [c.__dict__ for c in metrics.claims(result, met, duration=scen.run.duration)],
-        "versions": {"fjmj": __version__, "mujoco": mujoco.__version__,
-                     "numpy": np.__version__, "python": platform.python_version()},
+        "versions": versions(),
         "seed": scen.run.seed,
+        "outputs": {
+            "mcap": recorded.mcap.name if recorded.mcap else None,
+            "rrd": recorded.rrd.name if recorded.rrd else None,
+            "figures": [f"figures/{p.name}" for p in figures],
+        },
+        "recording_close_time": recorded.record_time,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     return summary
@@ -130,9 +135,75 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"  max |z1| (t >= 5 s) {met['max_abs_z1_after_settle']:.4g} rad, "
           f"final |d - d̂| {met['observer_error_final']:.4g} N·m, max |u| "
           f"{met['max_abs_u']:.4g} N·m, real-time factor {met['real_time_factor']:.2f}")
-    print(f"  wrote {out}/summary.json and {out}/figures/")
+    written = [name for name in (summary["outputs"]["mcap"], summary["outputs"]["rrd"]) if name]
+    written += ["summary.json"] + (["figures/"] if summary["outputs"]["figures"] else [])
+    print(f"  wrote {', '.join(str(out / w) for w in written)}")
     if args.strict and summary["status"] != "completed":
         return 3
+    return 0
+
+
+def _recording_error(exc: Exception) -> UserError:
+    return UserError(str(exc))
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Show a recorded run in Rerun (building run.rrd from run.mcap if needed)."""
+    import shutil
+
+    from fjmj.recording.mcap_reader import RecordingError
+    from fjmj.recording.viewer import ensure_rrd, spawn_viewer, viewer_command
+
+    try:
+        rrd = ensure_rrd(args.path)
+        if args.save:
+            target = Path(args.save)
+            if target.resolve() != rrd.resolve():
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(rrd, target)
+            print(f"wrote {target}")
+            return 0
+        if args.web:
+            print(f"serving {rrd} on Rerun's web viewer: http://127.0.0.1:{args.port}", flush=True)
+        else:
+            print(f"opening {rrd} in the Rerun viewer", flush=True)
+        code = spawn_viewer(rrd, web=args.web, port=args.port)
+    except RecordingError as exc:
+        raise _recording_error(exc) from None
+    if code != 0:
+        raise UserError(f"the viewer exited with code {code} ({' '.join(viewer_command(rrd))}); "
+                        "without a display, use --web or --save FILE.rrd")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Write the figure set (Figs. 2-7) of a recorded run."""
+    from fjmj import plots
+    from fjmj.recording.mcap_reader import RecordingError, load
+    from fjmj.recording.viewer import find_mcap
+
+    try:
+        mcap = find_mcap(args.path)
+        rec = load(mcap)
+    except RecordingError as exc:
+        raise _recording_error(exc) from None
+    out = Path(args.out) if args.out else mcap.parent / "figures"
+    paths = plots.plot_run(rec.result, out, title=rec.name)
+    print(f"wrote {len(paths)} figures in {out}")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    """Turn a killed run's partial MCAP into a valid, indexed MCAP."""
+    from fjmj.recording.mcap_reader import RecordingError, recover
+
+    try:
+        report = recover(args.file, args.output)
+    except RecordingError as exc:
+        raise _recording_error(exc) from None
+    tail = "the input was complete" if report.complete else f"input ended: {report.stopped}"
+    print(f"wrote {args.output}: {report.messages} messages, {report.blocks} full-rate blocks "
+          f"({report.steps} control steps); {tail}")
     return 0
 
 
@@ -188,6 +259,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="exit 3 unless the run completed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("view", help="show a recorded run in Rerun")
+    p.add_argument("path", help="run folder, run.mcap or run.rrd")
+    p.add_argument("--save", default=None, metavar="FILE.rrd",
+                   help="write the Rerun recording to FILE.rrd instead of opening a viewer")
+    p.add_argument("--web", action="store_true",
+                   help="serve Rerun's web viewer on 127.0.0.1 and print its URL")
+    p.add_argument("--port", type=int, default=9090, help="web viewer port (with --web)")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("plot", help="write the figure set (Figs. 2-7) of a recorded run")
+    p.add_argument("path", help="run folder or .mcap")
+    p.add_argument("--out", default=None, help="folder for the PNGs (default: figures/ beside)")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("recover", help="restore a killed run's partial MCAP")
+    p.add_argument("file", help="e.g. runs/NAME/run.mcap.partial")
+    p.add_argument("-o", "--output", required=True, help="the recovered .mcap")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("reproduce", help="reproduce the paper's Section 4 (figures + claims)")
     p.add_argument("--out", default="docs", help="folder for reproduction.md and figures/")

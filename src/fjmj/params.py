@@ -180,6 +180,16 @@ class RobotParams:
         )
         return out
 
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> RobotParams:
+        """Inverse of `to_dict` (com and inertia are derived unless the distribution is
+        "general")."""
+        data = dict(data)
+        if data.get("mass_distribution") != "general":
+            data.pop("com", None)
+            data.pop("inertia", None)
+        return cls(**data)
+
 
 def paper_2link(
     *,

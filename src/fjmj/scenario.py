@@ -332,6 +332,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> S
     for i, item in enumerate(dist_list):
         table = _Table(item, f"disturbance[{i}]", file)
         kind = item.get("kind") if isinstance(item, dict) else None
+        kind = kind if isinstance(kind, str) else None
         if kind in dist.CARTESIAN:
             tip_parts.append(_variant(table, dist.CARTESIAN, n))
         else:

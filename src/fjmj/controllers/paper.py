@@ -266,6 +266,22 @@ DIAGNOSTIC_SHAPES = {
     "y": (3,), "d_hat": (), "z_obs": (), "beta": None,
 }
 
+#: Unit of each diagnostic, by paper step j (row) where rows differ. s_j = v_j / h_j (eq. (6))
+#: has the inverse unit of its state; the paper's backstepping signals w, ζ, α/h, γ, y live in
+#: s-space (eqs. (9)-(36)), so they carry the unit of the s_j they are compared with.
+DIAGNOSTIC_UNITS = {
+    "s": ("1/rad", "s/rad", "1/rad", "s/rad"),
+    "w": ("1/rad", "s/rad", "1/rad", "s/rad"),
+    "zeta": ("1/rad", "s/rad", "1/rad", "s/rad"),
+    "alpha": ("rad/s", "rad", "rad/s"),  # α_1..α_3: virtual controls for x2, x3, x4
+    "gamma": ("s/rad", "1/rad", "s/rad"),  # γ_2..γ_4, filter outputs tracking α_{j-1}/h_j
+    "dgamma": ("1/rad", "1/(rad·s)", "1/rad"),  # γ̇_2..γ̇_4
+    "y": ("s/rad", "1/rad", "s/rad"),  # y_j = γ_j - α_{j-1}/h_j, eq. (11)
+    "d_hat": ("N·m",),
+    "z_obs": ("N·m",),
+    "beta": ("1",),
+}
+
 
 class PaperController:
     """Stateful wrapper around `paper_law` for the runner (one instance per run)."""
@@ -281,6 +297,10 @@ class PaperController:
         """Shape of each diagnostic per control step (n is the last axis unless scalar)."""
         n = self.model.n
         return {k: (() if v is None else (*v, n)) for k, v in DIAGNOSTIC_SHAPES.items()}
+
+    def diagnostic_units(self) -> dict[str, tuple[str, ...]]:
+        """Unit of each diagnostic, one per row of its first axis (or one for all)."""
+        return DIAGNOSTIC_UNITS
 
     def reset(self, t: float, x: np.ndarray, ref: np.ndarray, bounds: Bounds) -> None:
         """Initialise the filters and the observer at the initial state."""

@@ -1,0 +1,142 @@
+"""Foxglove's well-known JSON schemas (the subset fjmj writes) and the arm's 3D scene.
+
+Foxglove recognises a channel by its schema name (``foxglove.JointStates``,
+``foxglove.FrameTransforms``, ``foxglove.SceneUpdate``); the JSON schemas here declare the fields
+fjmj fills, with the types of Foxglove's definitions. Frames form a chain: world -> link_0 ->
+link_1 ...; rotor_i hangs off the frame of link_{i-1} (world for i = 0), turned by θ_i.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from fjmj import mjcf
+from fjmj.params import RobotParams
+
+
+def _obj(title: str, props: dict, required: list[str] | None = None) -> dict:
+    return {"title": title, "type": "object", "properties": props,
+            "required": required if required is not None else list(props)}
+
+
+_NUM = {"type": "number"}
+_TIME = _obj("time", {"sec": {"type": "integer", "minimum": 0},
+                      "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
+_VEC3 = _obj("foxglove.Vector3", {"x": _NUM, "y": _NUM, "z": _NUM})
+_QUAT = _obj("foxglove.Quaternion", {"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
+_COLOR = _obj("foxglove.Color", {"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM})
+_POSE = _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT})
+
+
+def _array(items: dict) -> dict:
+    return {"type": "array", "items": items}
+
+
+JOINT_STATES = _obj("foxglove.JointStates", {
+    "timestamp": _TIME,
+    "joints": _array(_obj("foxglove.JointState", {
+        "name": {"type": "string"}, "position": _NUM, "velocity": _NUM, "effort": _NUM,
+    }, required=["name"])),
+})
+FRAME_TRANSFORMS = _obj("foxglove.FrameTransforms", {
+    "transforms": _array(_obj("foxglove.FrameTransform", {
+        "timestamp": _TIME, "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT,
+    })),
+})
+_CYLINDER = _obj("foxglove.CylinderPrimitive", {
+    "pose": _POSE, "size": _VEC3, "bottom_scale": _NUM, "top_scale": _NUM, "color": _COLOR})
+_SPHERE = _obj("foxglove.SpherePrimitive", {"pose": _POSE, "size": _VEC3, "color": _COLOR})
+_CUBE = _obj("foxglove.CubePrimitive", {"pose": _POSE, "size": _VEC3, "color": _COLOR})
+SCENE_UPDATE = _obj("foxglove.SceneUpdate", {
+    "deletions": _array({"type": "object"}),
+    "entities": _array(_obj("foxglove.SceneEntity", {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "lifetime": _obj("duration", {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}),
+        "frame_locked": {"type": "boolean"},
+        "cylinders": _array(_CYLINDER), "spheres": _array(_SPHERE), "cubes": _array(_CUBE),
+    }, required=["timestamp", "frame_id", "id", "lifetime", "frame_locked"])),
+})
+SCHEMAS = {s["title"]: s for s in (JOINT_STATES, FRAME_TRANSFORMS, SCENE_UPDATE)}
+
+
+def schema_bytes(schema: dict) -> bytes:
+    """The schema as compact UTF-8 JSON (the MCAP schema record's data)."""
+    return json.dumps(schema, separators=(",", ":")).encode()
+
+
+def stamp(ns: int) -> dict:
+    """Foxglove time {sec, nsec} from integer nanoseconds."""
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def y_rotation(angle: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w), shape (..., 4), of rotations by `angle` about the -y axis."""
+    half = 0.5 * np.asarray(angle, dtype=np.float64)
+    zero = np.zeros_like(half)
+    return np.stack([zero, -np.sin(half), zero, np.cos(half)], axis=-1)
+
+
+def frame_names(n: int) -> tuple[list[str], list[str]]:
+    """(link frames, rotor frames) of an n-link arm."""
+    return [f"link_{i}" for i in range(n)], [f"rotor_{i}" for i in range(n)]
+
+
+def frame_offsets(params: RobotParams) -> np.ndarray:
+    """Translation of frame link_i (and rotor_i) in its parent's frame, shape (n, 3), m."""
+    u = mjcf.link_direction(params)
+    out = np.zeros((params.n, 3))
+    out[1:] = params.length[:-1, None] * u
+    return out
+
+
+def _quat_to(direction: np.ndarray) -> dict:
+    """Orientation that turns a primitive's +z axis onto `direction` (in the x-z plane)."""
+    beta = math.atan2(float(direction[0]), float(direction[2]))
+    return {"x": 0.0, "y": math.sin(beta / 2), "z": 0.0, "w": math.cos(beta / 2)}
+
+
+def _pose(pos, quat: dict | None = None) -> dict:
+    return {"position": dict(zip("xyz", map(float, pos), strict=True)),
+            "orientation": quat or {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def arm_scene(params: RobotParams) -> dict:
+    """One SceneUpdate: a cylinder per link, a cylinder (with a mark) per rotor, a sphere per
+    joint; each entity frame-locked to its frame, so the /tf messages move them."""
+    u = mjcf.link_direction(params)
+    links, rotors = frame_names(params.n)
+    zero = stamp(0)
+    link_color = {"r": 0.2, "g": 0.45, "b": 0.8, "a": 1.0}
+    rotor_color = {"r": 0.85, "g": 0.4, "b": 0.15, "a": 1.0}
+    entities = []
+    for i in range(params.n):
+        length = float(params.length[i])
+        d = 2 * mjcf.LINK_RADIUS
+        entities.append({
+            "timestamp": zero, "frame_id": links[i], "id": links[i], "frame_locked": True,
+            "lifetime": {"sec": 0, "nsec": 0},
+            "cylinders": [{"pose": _pose(0.5 * length * u, _quat_to(u)),
+                           "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0,
+                           "top_scale": 1.0, "color": link_color}],
+            "spheres": [{"pose": _pose([0, 0, 0]), "size": {"x": 1.5 * d, "y": 1.5 * d,
+                                                            "z": 1.5 * d},
+                         "color": {"r": 0.8, "g": 0.8, "b": 0.8, "a": 1.0}}],
+        })
+        r = 2 * mjcf.ROTOR_RADIUS
+        entities.append({
+            "timestamp": zero, "frame_id": rotors[i], "id": rotors[i], "frame_locked": True,
+            "lifetime": {"sec": 0, "nsec": 0},
+            "cylinders": [{"pose": _pose([0, mjcf.ROTOR_OFFSET_Y, 0],
+                                         {"x": math.sqrt(0.5), "y": 0.0, "z": 0.0,
+                                          "w": math.sqrt(0.5)}),
+                           "size": {"x": r, "y": r, "z": 2 * mjcf.ROTOR_HALF_LENGTH},
+                           "bottom_scale": 1.0, "top_scale": 1.0, "color": rotor_color}],
+            "cubes": [{"pose": _pose(0.06 * u + [0, mjcf.ROTOR_OFFSET_Y - 0.035, 0]),
+                       "size": {"x": 0.02, "y": 0.01, "z": 0.02},
+                       "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}}],
+        })
+    return {"deletions": [], "entities": entities}

@@ -1,0 +1,96 @@
+"""One recorded run of a scenario: MCAP written while it runs, Rerun written from its arrays."""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from fjmj import __version__, runner
+from fjmj.recording import columns, rerun_writer
+from fjmj.recording.mcap_writer import McapRecorder
+from fjmj.runner import RunResult
+
+
+def versions() -> dict[str, str]:
+    """Versions of fjmj, MuJoCo, numpy and Python."""
+    return {"fjmj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def metadata(scen, *, plant: str) -> dict[str, dict[str, str]]:
+    """The MCAP metadata records of a run of `scen` (all values are strings)."""
+    rec = scen.record
+    return {
+        "fjmj.scenario": {"name": scen.name, "path": scen.source, "text": scen.text},
+        "fjmj.model": {"mjcf": scen.mjcf_xml()},
+        "fjmj.versions": versions(),
+        "fjmj.run": {
+            "seed": str(scen.run.seed), "plant": plant, "n": str(scen.params.n),
+            "control_period": repr(scen.run.control_period),
+            "timestep": repr(scen.plant.timestep), "duration": repr(scen.run.duration),
+            "controller": scen.controller_kind, "display_rate": repr(rec.display_rate),
+            "view_rate": repr(rec.view_rate),
+            "params": json.dumps(scen.params.to_dict()),
+        },
+    }
+
+
+def result_metadata(result: RunResult) -> dict[str, str]:
+    """The closing ``fjmj.result`` record."""
+    return {"status": result.status, "message": result.message,
+            "violation": json.dumps(result.violation), "wall_time": repr(result.wall_time),
+            "n_samples": str(result.n_samples)}
+
+
+@dataclass(frozen=True, eq=False)
+class RecordedRun:
+    """A finished run and the files it wrote."""
+
+    result: RunResult
+    mcap: Path | None  # run.mcap, if recorded
+    rrd: Path | None  # run.rrd, if recorded
+    record_time: float  # s, wall time spent closing the MCAP and writing the .rrd
+
+
+def record_scenario(scen, out: str | Path, *, plant: str | None = None,
+                    outputs: tuple[str, ...] | None = None,
+                    progress: Callable[[float], None] | None = None) -> RecordedRun:
+    """Run `scen`, writing ``out/run.mcap`` during the run and ``out/run.rrd`` after it."""
+    import time
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    outputs = scen.record.outputs if outputs is None else outputs
+    kind = plant or scen.plant.kind
+    recorder = None
+    if "mcap" in outputs:
+        controller = scen.build_controller()
+        shapes = controller.diagnostic_shapes()
+        layout = columns.specs(runner.allocate(0, scen.params.n, shapes), scen.params.n,
+                               controller.diagnostic_units())
+        recorder = McapRecorder(out / "run.mcap", params=scen.params, layout=layout,
+                                control_period=scen.run.control_period,
+                                display_rate=scen.record.display_rate,
+                                view_rate=scen.record.view_rate,
+                                metadata=metadata(scen, plant=kind))
+    try:
+        result = scen.simulate(plant=plant, progress=progress,
+                               on_block=recorder.write_block if recorder else None)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    start = time.perf_counter()
+    mcap = recorder.close(result_metadata(result)) if recorder else None
+    rrd = None
+    if "rrd" in outputs:
+        rrd = rerun_writer.write_rrd(result, scen.params, out / "run.rrd", name=scen.name,
+                                     scenario_text=scen.text, view_rate=scen.record.view_rate)
+    return RecordedRun(result=result, mcap=mcap, rrd=rrd,
+                       record_time=time.perf_counter() - start)
