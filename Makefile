@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 export MUJOCO_GL ?= disable
 
-.PHONY: demo test lint check reproduce clean
+.PHONY: demo test lint check reproduce bench clean vulkan
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -24,9 +24,21 @@ check: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-test: $(STAMP)
+# Software Vulkan (Mesa's lavapipe) for the headless Rerun viewer test; best effort off Debian.
+vulkan:
+	@if ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1; then :; \
+	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	    mesa-vulkan-drivers >/dev/null; \
+	else echo "note: no software Vulkan driver; the headless viewer test will be skipped"; fi
+
+test: $(STAMP) vulkan
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python scripts/bench_recording.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

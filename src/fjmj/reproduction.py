@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import platform
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -13,9 +14,12 @@ import numpy as np
 from fjmj import __version__, metrics, observers, plots
 from fjmj.constraints import Bounds, constrained_quantities
 from fjmj.controllers.paper import design_conditions, sdf
+from fjmj.recording import load
+from fjmj.recording.session import record_scenario
 from fjmj.runner import RunResult
 from fjmj.scenario import Scenario, load_scenario
 
+MAIN_VARIANT = "paper observer, mujoco"
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_2link.toml"
 
 
@@ -70,18 +74,22 @@ def reproduce(out_dir: str | Path, *, scenario: str | Path = DEFAULT_SCENARIO,
         variants.append(("paper observer, mujoco, horizontal zero angle",
                          load_scenario(horizontal), "mujoco"))
     results: dict[str, tuple[Scenario, RunResult, metrics.Metrics]] = {}
-    for name, scen, plant in variants:
-        log(f"running {name} ...")
-        res = run_scenario(scen, plant=plant)
-        met = metrics.compute(res)
-        results[name] = (scen, res, met)
-        log(f"  {res.status}: {res.message} (wall {res.wall_time:.1f} s)")
-
-    main_scen, main_res, _ = results["paper observer, mujoco"]
-    fig_dir = out / "figures"
-    figures = plots.plot_run(main_res, fig_dir, title="paper law, MuJoCo",
-                             compare_observers={"exact observer": results[
-                                 "exact observer, mujoco"][1]})
+    with tempfile.TemporaryDirectory(prefix="fjmj-reproduce-") as tmp:
+        for name, scen, plant in variants:
+            log(f"running {name} ...")
+            if name == MAIN_VARIANT:  # recorded: its figures are drawn from the MCAP file
+                res = record_scenario(scen, tmp, plant=plant, outputs=("mcap",)).result
+            else:
+                res = run_scenario(scen, plant=plant)
+            met = metrics.compute(res)
+            results[name] = (scen, res, met)
+            log(f"  {res.status}: {res.message} (wall {res.wall_time:.1f} s)")
+        main_scen, main_res, _ = results[MAIN_VARIANT]
+        fig_dir = out / "figures"
+        figures = plots.plot_run(load(Path(tmp) / "run.mcap").result, fig_dir,
+                                 title="paper law, MuJoCo",
+                                 compare_observers={"exact observer": results[
+                                     "exact observer, mujoco"][1]})
 
     lines = [
         "# Reproduction of the paper's Section 4 on MuJoCo",

@@ -1,0 +1,218 @@
+"""MCAP recording: bit-exact round trip, u recomputed from the file alone, Foxglove topics,
+flush every simulated second, and recovery of a run killed with SIGKILL."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from fjmj import cli
+from fjmj import dynamics as dyn
+from fjmj.constraints import Bounds
+from fjmj.controllers.paper import PaperState, paper_law
+from fjmj.recording import load, recover
+from fjmj.recording.mcap_reader import RecordingError
+from fjmj.scenario import load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCEN = ROOT / "scenarios" / "paper_2link.toml"
+#: 2.5 s: two full one-second blocks and a half block; noise, quantisation and a tip force make
+#: every recorded column non-trivial.
+RICH = ["run.duration=2.5", "sensors.q_noise=1e-4", "sensors.dtheta_resolution=1e-3",
+        "record.outputs=['mcap']"]
+TIP = """
+[[disturbance]]
+kind = "tip_force"
+link = 2
+force = [0.5, 0.0, -0.8]
+start = 0.7
+"""
+
+
+@pytest.fixture(scope="module")
+def rich(tmp_path_factory):
+    """A recorded MuJoCo run with sensors and a tip force, and its in-memory result."""
+    out = tmp_path_factory.mktemp("rich")
+    path = out / "rich.toml"
+    path.write_text(SCEN.read_text() + TIP)
+    scen = load_scenario(path, overrides=RICH)
+    snapshots = []
+
+    def spy(arrays, start, stop):
+        recorder.write_block(arrays, start, stop)
+        # What is on disk right after each block: a copy must already load up to `stop`.
+        copy = out / f"snapshot_{stop}.mcap"
+        shutil.copyfile(recorder.partial, copy)
+        snapshots.append((stop, copy))
+
+    from fjmj import runner
+    from fjmj.recording import columns
+    from fjmj.recording.mcap_writer import McapRecorder
+    from fjmj.recording.session import metadata, result_metadata
+
+    ctrl = scen.build_controller()
+    layout = columns.specs(runner.allocate(0, 2, ctrl.diagnostic_shapes()), 2,
+                           ctrl.diagnostic_units())
+    recorder = McapRecorder(out / "run.mcap", params=scen.params, layout=layout,
+                            control_period=scen.run.control_period,
+                            display_rate=scen.record.display_rate,
+                            view_rate=scen.record.view_rate,
+                            metadata=metadata(scen, plant="mujoco"))
+    result = scen.simulate(on_block=spy)
+    recorder.close(result_metadata(result))
+    return scen, result, out / "run.mcap", snapshots
+
+
+def test_round_trip_is_bit_exact(rich):
+    _scen, result, path, _ = rich
+    rec = load(path)
+    assert rec.complete and rec.result.status == result.status == "completed"
+    assert rec.result.n_samples == result.n_samples == 2500
+    assert rec.result.dt == result.dt and rec.result.message == result.message
+    assert set(rec.result.arrays) == set(result.arrays)
+    for key, arr in result.arrays.items():
+        got = rec.result.arrays[key]
+        assert got.shape == arr.shape and got.dtype == np.float64, key
+        assert np.array_equal(got.view(np.uint64), arr.view(np.uint64)), key
+    # The columns are not trivially zero: noise, quantisation and the push are in there.
+    assert np.any(result["y"] != result["x"]) and np.any(result["f_tip"] != 0)
+
+
+def test_every_step_u_is_recomputed_from_the_file_alone(rich):
+    _, _result, path, _ = rich
+    rec = load(path)
+    scen = parse_scenario(__import__("tomllib").loads(rec.scenario_text), file="from-file")
+    gains = scen.gains
+    model = dyn.ChainModel.from_params(scen.params)
+    a = rec.result.arrays
+    for k in range(0, rec.result.n_samples, 97):
+        bounds = Bounds(a["lower"][k], a["upper"][k], a["d_lower"][k], a["d_upper"][k],
+                        a["dd_lower"][k], a["dd_upper"][k])
+        state = PaperState(gamma=a["diag/gamma"][k].copy(), z=a["diag/z_obs"][k].copy())
+        u, _, _ = paper_law(a["t"][k], a["y"][k], a["ref"][k], bounds, state, gains, model,
+                            rec.result.dt)
+        assert np.array_equal(u, a["u"][k]), k
+
+
+def test_foxglove_topics_schemas_and_metadata(rich):
+    scen, result, path, _ = rich
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.chunk_indexes
+        assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+        topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert topics["/joint_states"] == "foxglove.JointStates"
+        assert topics["/tf"] == "foxglove.FrameTransforms"
+        assert topics["/scene"] == "foxglove.SceneUpdate"
+        assert topics["/full_rate"] == "fjmj.ColumnBlock"
+        counts = {summary.channels[c].topic: n
+                  for c, n in summary.statistics.channel_message_counts.items()}
+        # 2.5 s at 100 Hz display, 50 Hz view, one block per simulated second (+ the half).
+        assert counts["/state"] == counts["/joint_states"] == 250
+        assert counts["/tf"] == 125 and counts["/scene"] == 1 and counts["/full_rate"] == 3
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert meta["fjmj.scenario"]["text"] == scen.text
+        assert meta["fjmj.model"]["mjcf"] == scen.mjcf_xml()
+        assert meta["fjmj.run"]["seed"] == "0"
+        assert set(meta["fjmj.versions"]) == {"fjmj", "mujoco", "numpy", "python"}
+        n = 2
+        for _schema, channel, message in reader.iter_messages(topics=["/state", "/tf"]):
+            data = json.loads(message.data)
+            ns = message.log_time
+            k = round(ns / 1e6)
+            if channel.topic == "/state":
+                assert data["timestamp"] == {"sec": ns // 10**9, "nsec": ns % 10**9}
+                assert data["q"] == result["x"][k, :n].tolist()
+                assert data["measured"]["q"] == result["y"][k, :n].tolist()
+            else:
+                tf = data["transforms"][2]  # link_1 in link_0's frame, turned by q_2
+                assert tf["child_frame_id"] == "link_1" and tf["parent_frame_id"] == "link_0"
+                half = 0.5 * result["x"][k, 1]
+                assert tf["rotation"]["y"] == -np.sin(half)
+                assert tf["rotation"]["w"] == np.cos(half)
+
+
+def test_each_block_is_on_disk_when_its_callback_returns(rich):
+    _, result, _, snapshots = rich
+    assert [s for s, _ in snapshots] == [1000, 2000, 2500]
+    for stop, copy in snapshots:
+        rec = load(copy)
+        assert not rec.complete and rec.result.n_samples == stop
+        assert rec.result.status == "interrupted"
+        assert np.array_equal(rec.result["x"], result["x"][:stop])
+
+
+def test_recover_a_finished_file_keeps_everything(rich, tmp_path):
+    _, result, path, _ = rich
+    report = recover(path, tmp_path / "copy.mcap")
+    assert report.complete and report.steps == 2500 and report.blocks == 3
+    again = load(tmp_path / "copy.mcap")
+    assert again.complete and again.result.status == "completed"
+    assert np.array_equal(again.result["u"], result["u"], equal_nan=True)
+
+
+def test_not_a_recording_is_a_one_line_user_error(tmp_path, capsys):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(RecordingError, match="not a readable MCAP"):
+        load(junk)
+    assert cli.main(["recover", str(junk), "-o", str(tmp_path / "out.mcap")]) == 2
+    assert cli.main(["plot", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("fjmj ") for line in err)
+
+
+def test_sigkill_during_a_run_is_recovered_up_to_the_last_flush(tmp_path):
+    """Kill a real `fjmj run` with SIGKILL after its first flushes; recover the partial file;
+    its blocks equal the same run in this process bit for bit."""
+    out = tmp_path / "killed"
+    overrides = ["run.duration=60", "record.outputs=['mcap']"]
+    cmd = [sys.executable, "-m", "fjmj.cli", "run", str(SCEN), "--out", str(out), "--quiet"]
+    for o in overrides:
+        cmd += ["--set", o]
+    env = {**os.environ, "MUJOCO_GL": "disable"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    partial = out / "run.mcap.partial"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline:
+            time.sleep(0.2)
+            assert proc.poll() is None, proc.stderr.read().decode()
+            if partial.exists():
+                snap = tmp_path / "probe.mcap"
+                shutil.copyfile(partial, snap)
+                try:
+                    if load(snap).result.n_samples >= 2000:
+                        break
+                except RecordingError:
+                    pass
+        else:
+            pytest.fail("the run wrote no two blocks in 120 s")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert partial.exists() and not (out / "run.mcap").exists()
+    fixed = tmp_path / "recovered.mcap"
+    assert cli.main(["recover", str(partial), "-o", str(fixed)]) == 0
+    with open(fixed, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 0
+    rec = load(fixed)
+    steps = rec.result.n_samples
+    assert rec.complete and rec.result.status == "interrupted"
+    assert steps >= 2000 and steps % 1000 == 0 and steps < 60000
+    scen = load_scenario(SCEN, overrides=[f"run.duration={steps / 1000}"])
+    reference = scen.simulate()
+    for key, arr in reference.arrays.items():
+        assert np.array_equal(rec.result.arrays[key], arr, equal_nan=True), key
+    assert "fjmj.recovered" in rec.metadata

@@ -1,0 +1,173 @@
+"""Rerun recording: the .rrd read back with Rerun's own reader equals the MCAP; the headless
+viewer shows the default blueprint with no visualizer error and a non-blank screenshot."""
+
+import glob
+import io
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from fjmj import cli
+from fjmj import kinematics as kin
+from fjmj.recording import load
+from fjmj.recording.viewer import rerun_executable
+
+ROOT = Path(__file__).resolve().parent.parent
+SCEN = ROOT / "scenarios" / "paper_2link.toml"
+FLOAT32_EPS = float(np.finfo(np.float32).eps)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """`fjmj run` on a 2 s paper scenario: the four outputs."""
+    out = tmp_path_factory.mktemp("run")
+    assert cli.main(["run", str(SCEN), "--out", str(out), "--quiet",
+                     "--set", "run.duration=2.0"]) == 0
+    return out
+
+
+def _columns(path: Path) -> dict[str, dict]:
+    """entity path -> {index and component columns} of every temporal chunk, concatenated."""
+    out: dict[str, dict] = {}
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch().to_pydict()
+        entry = out.setdefault(str(chunk.entity_path), {})
+        for key, values in batch.items():
+            entry.setdefault(key, []).extend(values)
+    return out
+
+
+def test_run_writes_the_four_outputs(run_dir):
+    for name in ("run.mcap", "run.rrd", "summary.json"):
+        assert (run_dir / name).stat().st_size > 1000, name
+    assert len(list((run_dir / "figures").glob("fig*.png"))) == 6
+    assert not list(run_dir.glob("*.partial"))
+
+
+def test_rrd_holds_the_same_values_as_the_mcap(run_dir):
+    rec = load(run_dir / "run.mcap").result
+    cols = _columns(run_dir / "run.rrd")
+    x1 = cols["/plots/fig2_link_states/x1_1"]
+    assert x1["step"] == list(range(rec.n_samples))
+    ns = np.array([t.total_seconds() for t in x1["sim_time"]])
+    np.testing.assert_array_equal(ns, rec["t"].round(9))
+    values = np.array(x1["Scalars:scalars"])  # (T, 4): x, x_d, lower bound, upper bound
+    np.testing.assert_array_equal(values[:, 0], rec["x"][:, 0])
+    np.testing.assert_array_equal(values[:, 1], rec["ref"][:, 0, 0])
+    np.testing.assert_array_equal(values[:, 2], rec["ref"][:, 0, 0] - rec["lower"][:, 0, 0])
+    np.testing.assert_array_equal(values[:, 3], rec["ref"][:, 0, 0] + rec["upper"][:, 0, 0])
+    u = np.array(cols["/plots/fig7_input/u"]["Scalars:scalars"])
+    np.testing.assert_array_equal(u, rec["u"])
+    d = np.array(cols["/plots/fig6_disturbance/joint_2"]["Scalars:scalars"])
+    np.testing.assert_array_equal(d, np.stack([rec["d"][:, 1], rec["diag/d_hat"][:, 1]], 1))
+    gamma = np.array(cols["/plots/fig5_filters/gamma_3"]["Scalars:scalars"])
+    np.testing.assert_array_equal(gamma, rec["diag/gamma"][:, 1, :])
+    # 3D: link_1's frame sits at joint 2 (50 Hz); Rerun stores translations as float32.
+    link = cols["/world/link_1"]
+    steps = np.array(link["step"])
+    assert steps.tolist() == list(range(0, rec.n_samples, 20))
+    from fjmj.params import paper_2link
+
+    expected = kin.joint_positions(paper_2link(), rec["x"][steps, :2])[:, 1]
+    got = np.array(link["Transform3D:translation"])[:, 0]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=4 * FLOAT32_EPS)
+
+
+def test_view_builds_the_rrd_from_the_mcap(run_dir, tmp_path, capsys):
+    only_mcap = tmp_path / "only_mcap"
+    only_mcap.mkdir()
+    (only_mcap / "run.mcap").write_bytes((run_dir / "run.mcap").read_bytes())
+    saved = tmp_path / "saved.rrd"
+    assert cli.main(["view", str(only_mcap), "--save", str(saved)]) == 0
+    assert (only_mcap / "run.rrd").exists() and saved.exists()
+    built, direct = _columns(saved), _columns(run_dir / "run.rrd")
+    assert set(built) == set(direct)
+    for entity in ("/plots/fig2_link_states/x2_2", "/world/rotor_1"):
+        for key, values in direct[entity].items():
+            if key != "rerun.controls.RowId":
+                assert built[entity][key] == values, (entity, key)
+    assert cli.main(["view", str(tmp_path / "nothing_here")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+
+
+def test_plot_writes_the_figure_set(run_dir, tmp_path):
+    assert cli.main(["plot", str(run_dir / "run.mcap"), "--out", str(tmp_path / "figs")]) == 0
+    names = sorted(p.name for p in (tmp_path / "figs").glob("*.png"))
+    assert names == sorted(p.name for p in (run_dir / "figures").glob("*.png"))
+
+
+def _vulkan_available() -> bool:
+    return bool(glob.glob("/usr/share/vulkan/icd.d/*.json") or
+                glob.glob("/etc/vulkan/icd.d/*.json"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _view_errors(state) -> list[str]:
+    return [f"{v.name}: {r.summary}" for v in state.views for r in v.reports
+            if r.severity == "error"]
+
+
+def _open_headless(paths: list[tuple[Path, float | None]]):
+    """Spawn a headless viewer, open each path (at sim_time s if given); yield (state, png)."""
+    from rerun.experimental import ViewerClient
+
+    viewer = ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
+                                executable_path=rerun_executable())
+    try:
+        for path, time_s in paths:
+            viewer.open(str(path))
+            deadline = time.monotonic() + 30
+            while viewer.get_state().loading and time.monotonic() < deadline:
+                time.sleep(0.2)
+            if time_s is not None:
+                viewer.set_time("sim_time", duration=time_s, play_state="paused")
+            time.sleep(3.0)  # let the time series and the 3D view finish their first paint
+            png = viewer.take_screenshot()
+            yield viewer.get_state(), png
+    finally:
+        viewer.quit()
+
+
+needs_viewer = pytest.mark.skipif(
+    not _vulkan_available() and not os.environ.get("FJMJ_REQUIRE_VIEWER"),
+    reason="no Vulkan driver (CI installs mesa-vulkan-drivers and sets FJMJ_REQUIRE_VIEWER)")
+
+
+@needs_viewer
+def test_headless_viewer_screenshot(run_dir, tmp_path):
+    import matplotlib.image as mpimg
+
+    broken = tmp_path / "broken.rrd"  # a 2D image in a 3D view: a known visualizer error
+    rec = rr.RecordingStream("fjmj-test", recording_id="broken")
+    rec.log("/world/img", rr.Image(np.zeros((8, 8, 3), dtype=np.uint8)), static=True)
+    import rerun.blueprint as rrb
+
+    rec.save(broken, default_blueprint=rrb.Blueprint(rrb.Spatial3DView(origin="/world")))
+    rec.flush()
+    rec.disconnect()
+    (state, png), (bad_state, _) = list(_open_headless([(run_dir / "run.rrd", 1.5),
+                                                        (broken, None)]))
+    assert _view_errors(bad_state), "the check must see a known visualizer error"
+    names = {v.name for v in state.views}
+    assert {"arm", "scenario", "x1_1", "x4_2", "u", "gamma_2", "alpha_3", "joint_1"} <= names
+    assert _view_errors(state) == []
+    image = mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+    (tmp_path / "shot.png").write_bytes(png)
+    assert image.shape[0] >= 600 and image.shape[1] >= 800
+    # Not blank: many distinct colours and real contrast (a blank or single-colour frame
+    # has one colour and zero spread).
+    colours = np.unique((image.reshape(-1, 3) * 255).astype(np.uint8), axis=0)
+    assert len(colours) > 200 and image.std() > 0.05
