@@ -171,3 +171,30 @@ def test_headless_viewer_screenshot(run_dir, tmp_path):
     # has one colour and zero spread).
     colours = np.unique((image.reshape(-1, 3) * 255).astype(np.uint8), axis=0)
     assert len(colours) > 200 and image.std() > 0.05
+
+
+def test_view_web_serves_on_localhost(run_dir):
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "fjmj.cli", "view", str(run_dir), "--web",
+                             "--port", str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}/?url=" in line
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as resp:
+                    assert resp.status == 200 and b"<html" in resp.read(4096).lower()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.3)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # fjmj and the rerun viewer it started
+        proc.wait()

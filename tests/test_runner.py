@@ -125,3 +125,22 @@ def test_disturbance_recorded_is_the_paper_signal():
     res = run_scenario(scen)
     np.testing.assert_array_equal(res["d"], np.array([PaperDecay(n=2).value(t)
                                                       for t in res["t"]]))
+
+
+def test_tip_force_plants_agree_to_first_order_in_dt(tmp_path):
+    """MuJoCo applies a tip force at the moving site (its generalised force J(q)^T F follows q
+    through the RK4 stages); the analytic plant holds J^T F over each step. The gap is that
+    zero-order hold, so it must halve with dt (order 1), not stay put."""
+    path = tmp_path / "tip.toml"
+    path.write_text(SCEN.read_text() + "\n[[disturbance]]\nkind = \"tip_force\"\nlink = 2\n"
+                    "force = [2.0, 0.0, 1.0]\n")
+    gaps = []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        scen = load_scenario(path, overrides=["run.duration=0.5", f"plant.timestep={dt}",
+                                              f"run.control_period={dt}"])
+        a, b = scen.simulate(plant="mujoco"), scen.simulate(plant="analytic")
+        assert a.status == b.status == "completed"
+        np.testing.assert_array_equal(a["d"][0], b["d"][0])  # same J^T F at the same x(0)
+        gaps.append(np.max(np.abs(a["x"] - b["x"])))
+    orders = np.log2(np.array(gaps[:-1]) / np.array(gaps[1:]))
+    np.testing.assert_allclose(orders, 1.0, atol=0.1)

@@ -152,7 +152,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     import shutil
 
     from fjmj.recording.mcap_reader import RecordingError
-    from fjmj.recording.viewer import ensure_rrd, spawn_viewer, viewer_command
+    from fjmj.recording.viewer import ensure_rrd, spawn_viewer, viewer_command, web_url
 
     try:
         rrd = ensure_rrd(args.path)
@@ -164,7 +164,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             print(f"wrote {target}")
             return 0
         if args.web:
-            print(f"serving {rrd} on Rerun's web viewer: http://127.0.0.1:{args.port}", flush=True)
+            print(f"serving {rrd} on Rerun's web viewer: {web_url(args.port)}", flush=True)
         else:
             print(f"opening {rrd} in the Rerun viewer", flush=True)
         code = spawn_viewer(rrd, web=args.web, port=args.port)

@@ -68,11 +68,21 @@ def rerun_executable() -> str:
     return found
 
 
+GRPC_PORT = 9876  # Rerun's default; the web viewer connects to it
+
+
+def web_url(port: int) -> str:
+    """The web viewer's address, with the local gRPC proxy it reads the recording from."""
+    return (f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{GRPC_PORT}"
+            "%2Fproxy")
+
+
 def viewer_command(rrd: Path, *, web: bool = False, port: int = 9090) -> list[str]:
     """The command line that shows `rrd` natively or (web) on Rerun's web viewer on 127.0.0.1."""
     cmd = [rerun_executable()]
     if web:
-        cmd += ["--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
+        cmd += ["--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(port),
+                "--port", str(GRPC_PORT)]
     return [*cmd, str(rrd)]
 
 
