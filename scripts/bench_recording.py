@@ -19,8 +19,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from fjmj.recording.session import record_scenario  # noqa: E402
-from fjmj.scenario import load_scenario  # noqa: E402
+from fjmj.recording.session import record_scenario
+from fjmj.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = 1.25
