@@ -31,6 +31,10 @@ vulkan:
 	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
 	    mesa-vulkan-drivers >/dev/null; \
+	elif command -v apt-get >/dev/null 2>&1 && sudo -n true 2>/dev/null; then \
+	  sudo -n env DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	    --no-install-recommends mesa-vulkan-drivers >/dev/null; \
 	else echo "note: no software Vulkan driver; the headless viewer test will be skipped"; fi
 
 test: $(STAMP) vulkan

@@ -34,3 +34,33 @@ def test_export_model_from_scenario(tmp_path):
     assert cli.main(["export-model", "--scenario", str(scen), "-o", str(out)]) == 0
     assert out.read_text() == mjcf.to_xml_string(paper_2link())
     assert cli.main(["export-model", "--scenario", str(tmp_path / "none.toml")]) == 2
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("robot.bogus=1", "robot.bogus"),  # unknown key
+        ("run.duration='long'", "run.duration"),  # wrong type
+        ("run.duration=-1", "run.duration"),  # out of range
+        ("constraints.upper=inf", "constraints.upper"),  # non-finite
+        ("run.control_period=0.0025", "run.control_period"),  # not a multiple of the step
+        ("plant.timestep=0.09", "plant.timestep"),  # too large for the stiffest spring
+        ("controller.kind='lqr'", "controller.kind"),  # unknown kind
+    ],
+)
+def test_every_scenario_error_is_one_line_and_exit_2(override, key, capsys):
+    from pathlib import Path
+
+    scen = Path(__file__).resolve().parent.parent / "scenarios" / "paper_2link.toml"
+    for argv in (["validate", str(scen)], ["run", str(scen), "--quiet"]):
+        assert cli.main([*argv, "--set", override]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"{scen}: {key}: expected" in err
+
+
+def test_not_toml_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[robot\npreset = 1")
+    assert cli.main(["run", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.toml: not valid TOML" in err

@@ -141,6 +141,37 @@ def test_foxglove_topics_schemas_and_metadata(rich):
                 assert tf["rotation"]["w"] == np.cos(half)
 
 
+def test_every_json_message_matches_its_channel_schema(rich):
+    """Each JSON channel's first, middle and last message validates against the JSON schema
+    the file declares for it; the scene's frames are exactly the /tf children (chained to
+    world), and every Foxglove SceneEntity primitive list is present."""
+    import jsonschema
+
+    from fjmj.recording.foxglove import PRIMITIVES
+
+    _, _, path, _ = rich
+    picked: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == "json":
+                picked.setdefault(channel.topic, [json.loads(schema.data)]).append(
+                    json.loads(message.data))
+    assert set(picked) == {"/joint_states", "/tf", "/scene", "/state", "/reference",
+                           "/control", "/disturbance", "/constraints"}
+    for schema, *messages in picked.values():
+        for message in (messages[0], messages[len(messages) // 2], messages[-1]):
+            jsonschema.Draft202012Validator(schema).validate(message)
+    tf = picked["/tf"][1]["transforms"]
+    parents = {t["child_frame_id"]: t["parent_frame_id"] for t in tf}
+    for frame in parents:
+        seen = frame
+        while seen != "world":
+            seen = parents[seen]
+    entities = picked["/scene"][1]["entities"]
+    assert {e["frame_id"] for e in entities} == set(parents)
+    assert all(set(PRIMITIVES) <= set(e) for e in entities)
+
+
 def test_each_block_is_on_disk_when_its_callback_returns(rich):
     _, result, _, snapshots = rich
     assert [s for s, _ in snapshots] == [1000, 2000, 2500]

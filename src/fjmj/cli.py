@@ -179,17 +179,13 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     """Write the figure set (Figs. 2-7) of a recorded run."""
     from fjmj import plots
-    from fjmj.recording.mcap_reader import RecordingError, load
-    from fjmj.recording.viewer import find_mcap
+    from fjmj.recording.mcap_reader import RecordingError
 
     try:
-        mcap = find_mcap(args.path)
-        rec = load(mcap)
+        paths = plots.plot_recording(args.path, args.out)
     except RecordingError as exc:
         raise _recording_error(exc) from None
-    out = Path(args.out) if args.out else mcap.parent / "figures"
-    paths = plots.plot_run(rec.result, out, title=rec.name)
-    print(f"wrote {len(paths)} figures in {out}")
+    print(f"wrote {len(paths)} figures in {paths[0].parent if paths else args.out}")
     return 0
 
 

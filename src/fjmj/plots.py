@@ -86,6 +86,24 @@ def _input_figure(result: RunResult, title: str):
     return _finish(fig, ax, title)
 
 
+def plot_recording(path: str | Path, outdir: str | Path | None = None, *,
+                   title: str | None = None,
+                   compare_observers: dict[str, RunResult] | None = None) -> list[Path]:
+    """The figure set of a recorded run (a run folder or an MCAP, finished or partial).
+
+    Writes into `outdir` (default: ``figures/`` beside the MCAP); returns the paths. This is
+    `fjmj plot`; the paper reproduction draws its figures through it too.
+    """
+    from fjmj.recording import load
+    from fjmj.recording.viewer import find_mcap
+
+    mcap = find_mcap(path)
+    rec = load(mcap)
+    out = Path(outdir) if outdir is not None else mcap.parent / "figures"
+    return plot_run(rec.result, out, title=rec.name if title is None else title,
+                    compare_observers=compare_observers)
+
+
 def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
              compare_observers: dict[str, RunResult] | None = None) -> list[Path]:
     """Write fig2_states_x1_x2.png ... fig7_inputs.png into outdir; returns the paths.

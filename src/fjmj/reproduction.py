@@ -14,7 +14,6 @@ import numpy as np
 from fjmj import __version__, metrics, observers, plots
 from fjmj.constraints import Bounds, constrained_quantities
 from fjmj.controllers.paper import design_conditions, sdf
-from fjmj.recording import load
 from fjmj.recording.session import record_scenario
 from fjmj.runner import RunResult
 from fjmj.scenario import Scenario, load_scenario
@@ -86,10 +85,9 @@ def reproduce(out_dir: str | Path, *, scenario: str | Path = DEFAULT_SCENARIO,
             log(f"  {res.status}: {res.message} (wall {res.wall_time:.1f} s)")
         main_scen, main_res, _ = results[MAIN_VARIANT]
         fig_dir = out / "figures"
-        figures = plots.plot_run(load(Path(tmp) / "run.mcap").result, fig_dir,
-                                 title="paper law, MuJoCo",
-                                 compare_observers={"exact observer": results[
-                                     "exact observer, mujoco"][1]})
+        figures = plots.plot_recording(Path(tmp) / "run.mcap", fig_dir,
+                                       title="paper law, MuJoCo", compare_observers={
+            "exact observer": results["exact observer, mujoco"][1]})
 
     lines = [
         "# Reproduction of the paper's Section 4 on MuJoCo",

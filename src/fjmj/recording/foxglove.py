@@ -57,8 +57,15 @@ SCENE_UPDATE = _obj("foxglove.SceneUpdate", {
         "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
         "lifetime": _obj("duration", {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}),
         "frame_locked": {"type": "boolean"},
-        "cylinders": _array(_CYLINDER), "spheres": _array(_SPHERE), "cubes": _array(_CUBE),
-    }, required=["timestamp", "frame_id", "id", "lifetime", "frame_locked"])),
+        "metadata": _array(_obj("foxglove.KeyValuePair", {"key": {"type": "string"},
+                                                          "value": {"type": "string"}})),
+        "arrows": _array({"title": "foxglove.ArrowPrimitive", "type": "object"}),
+        "cubes": _array(_CUBE), "spheres": _array(_SPHERE), "cylinders": _array(_CYLINDER),
+        "lines": _array({"title": "foxglove.LinePrimitive", "type": "object"}),
+        "triangles": _array({"title": "foxglove.TriangleListPrimitive", "type": "object"}),
+        "texts": _array({"title": "foxglove.TextPrimitive", "type": "object"}),
+        "models": _array({"title": "foxglove.ModelPrimitive", "type": "object"}),
+    })),
 })
 SCHEMAS = {s["title"]: s for s in (JOINT_STATES, FRAME_TRANSFORMS, SCENE_UPDATE)}
 
@@ -104,39 +111,48 @@ def _pose(pos, quat: dict | None = None) -> dict:
             "orientation": quat or {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
 
 
+#: Every primitive list of a foxglove.SceneEntity; all are written (empty where unused), since
+#: Foxglove's readers expect each one to be present.
+PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+
+
+def _entity(frame: str, **primitives: list) -> dict:
+    entity = {"timestamp": stamp(0), "frame_id": frame, "id": frame, "frame_locked": True,
+              "lifetime": {"sec": 0, "nsec": 0}, "metadata": []}
+    entity.update({name: primitives.get(name, []) for name in PRIMITIVES})
+    return entity
+
+
 def arm_scene(params: RobotParams) -> dict:
     """One SceneUpdate: a cylinder per link, a cylinder (with a mark) per rotor, a sphere per
     joint; each entity frame-locked to its frame, so the /tf messages move them."""
     u = mjcf.link_direction(params)
     links, rotors = frame_names(params.n)
-    zero = stamp(0)
     link_color = {"r": 0.2, "g": 0.45, "b": 0.8, "a": 1.0}
     rotor_color = {"r": 0.85, "g": 0.4, "b": 0.15, "a": 1.0}
     entities = []
     for i in range(params.n):
         length = float(params.length[i])
         d = 2 * mjcf.LINK_RADIUS
-        entities.append({
-            "timestamp": zero, "frame_id": links[i], "id": links[i], "frame_locked": True,
-            "lifetime": {"sec": 0, "nsec": 0},
-            "cylinders": [{"pose": _pose(0.5 * length * u, _quat_to(u)),
-                           "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0,
-                           "top_scale": 1.0, "color": link_color}],
-            "spheres": [{"pose": _pose([0, 0, 0]), "size": {"x": 1.5 * d, "y": 1.5 * d,
-                                                            "z": 1.5 * d},
-                         "color": {"r": 0.8, "g": 0.8, "b": 0.8, "a": 1.0}}],
-        })
+        entities.append(_entity(
+            links[i],
+            cylinders=[{"pose": _pose(0.5 * length * u, _quat_to(u)),
+                        "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0,
+                        "top_scale": 1.0, "color": link_color}],
+            spheres=[{"pose": _pose([0, 0, 0]), "size": {"x": 1.5 * d, "y": 1.5 * d,
+                                                         "z": 1.5 * d},
+                      "color": {"r": 0.8, "g": 0.8, "b": 0.8, "a": 1.0}}],
+        ))
         r = 2 * mjcf.ROTOR_RADIUS
-        entities.append({
-            "timestamp": zero, "frame_id": rotors[i], "id": rotors[i], "frame_locked": True,
-            "lifetime": {"sec": 0, "nsec": 0},
-            "cylinders": [{"pose": _pose([0, mjcf.ROTOR_OFFSET_Y, 0],
-                                         {"x": math.sqrt(0.5), "y": 0.0, "z": 0.0,
-                                          "w": math.sqrt(0.5)}),
-                           "size": {"x": r, "y": r, "z": 2 * mjcf.ROTOR_HALF_LENGTH},
-                           "bottom_scale": 1.0, "top_scale": 1.0, "color": rotor_color}],
-            "cubes": [{"pose": _pose(0.06 * u + [0, mjcf.ROTOR_OFFSET_Y - 0.035, 0]),
-                       "size": {"x": 0.02, "y": 0.01, "z": 0.02},
-                       "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}}],
-        })
+        entities.append(_entity(
+            rotors[i],
+            cylinders=[{"pose": _pose([0, mjcf.ROTOR_OFFSET_Y, 0],
+                                      {"x": math.sqrt(0.5), "y": 0.0, "z": 0.0,
+                                       "w": math.sqrt(0.5)}),
+                        "size": {"x": r, "y": r, "z": 2 * mjcf.ROTOR_HALF_LENGTH},
+                        "bottom_scale": 1.0, "top_scale": 1.0, "color": rotor_color}],
+            cubes=[{"pose": _pose(0.06 * u + [0, mjcf.ROTOR_OFFSET_Y - 0.035, 0]),
+                    "size": {"x": 0.02, "y": 0.01, "z": 0.02},
+                    "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}}],
+        ))
     return {"deletions": [], "entities": entities}
