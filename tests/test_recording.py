@@ -20,6 +20,7 @@ from fjmj.constraints import Bounds
 from fjmj.controllers.paper import PaperState, paper_law
 from fjmj.recording import load, recover
 from fjmj.recording.mcap_reader import RecordingError
+from fjmj.recording.session import record_scenario
 from fjmj.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -247,3 +248,12 @@ def test_sigkill_during_a_run_is_recovered_up_to_the_last_flush(tmp_path):
     for key, arr in reference.arrays.items():
         assert np.array_equal(rec.result.arrays[key], arr, equal_nan=True), key
     assert "fjmj.recovered" in rec.metadata
+
+
+def test_a_rerun_into_the_same_folder_leaves_no_stale_recording(tmp_path):
+    scen = load_scenario(SCEN, overrides=["run.duration=0.2"])
+    first = record_scenario(scen, tmp_path, outputs=("mcap", "rrd"))
+    assert first.mcap.exists() and first.rrd.exists()
+    second = record_scenario(scen, tmp_path, outputs=("mcap",))
+    assert second.rrd is None and not (tmp_path / "run.rrd").exists()
+    assert load(second.mcap).result.n_samples == 200

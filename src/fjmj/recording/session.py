@@ -67,6 +67,9 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     outputs = scen.record.outputs if outputs is None else outputs
+    # A stale recording of an earlier run in the same folder must not pass for this one.
+    for name in ("run.mcap", "run.mcap.partial", "run.rrd"):
+        (out / name).unlink(missing_ok=True)
     kind = plant or scen.plant.kind
     recorder = None
     if "mcap" in outputs:
