@@ -64,3 +64,31 @@ def test_not_toml_exits_2(tmp_path, capsys):
     assert cli.main(["run", str(bad), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.toml: not valid TOML" in err
+
+
+def test_run_progress_summary_fields_and_internal_error(tmp_path, capsys, monkeypatch):
+    import json
+    from pathlib import Path
+
+    scen = Path(__file__).resolve().parent.parent / "scenarios" / "paper_2link.toml"
+    out = tmp_path / "run"
+    assert cli.main(["run", str(scen), "--out", str(out), "--set", "run.duration=0.3",
+                     "--set", "record.outputs=['mcap']"]) == 0
+    err = capsys.readouterr().err
+    assert "RTF" in err and "0.30 s" in err  # tqdm bar: simulated time and real-time factor
+    summary = json.loads((out / "summary.json").read_text())
+    met = summary["metrics"]
+    for key in ("rms_z1_after_settle", "max_abs_z1_after_settle", "min_margin",
+                "observer_rms_last", "max_abs_u", "integral_u2", "wall_time",
+                "real_time_factor"):
+        assert key in met, key
+    assert len(met["min_margin"]) == 4 and met["integral_u2"] > 0
+    assert summary["violation"] is None and summary["outputs"]["rrd"] is None
+    assert not (out / "figures").exists()
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setattr("fjmj.recording.session.record_scenario", broken)
+    assert cli.main(["run", str(scen), "--out", str(out), "--quiet"]) == 1
+    assert "internal error: RuntimeError: simulated bug" in capsys.readouterr().err

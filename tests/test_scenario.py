@@ -147,8 +147,12 @@ def test_cli_validate_and_run(tmp_path, capsys):
     assert (out / "figures" / "fig2_states_x1_x2.png").stat().st_size > 10000
     # --strict turns a physical failure into exit 3 (tight bounds force a violation).
     assert cli.main(["run", str(SCEN), "--out", str(out), "--quiet", "--strict",
-                     "--set", "run.duration=2", "--set", "constraints.lower=0.05",
-                     "--set", "constraints.upper=0.05"]) == 3
+                     "--set", "run.duration=2", "--set", "constraints.lower=0.5",
+                     "--set", "constraints.upper=0.5"]) == 3
+    violated = json.loads((out / "summary.json").read_text())
+    assert violated["status"] == "constraint_violated"
+    first = violated["violation"]  # the first violation: which state, joint, when, how much
+    assert first["amount"] > 0 and 0 < first["time"] < 2 and first["joint"] in (1, 2)
 
 
 def test_reproduction_writes_table_and_figures(tmp_path):
