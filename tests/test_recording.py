@@ -257,3 +257,43 @@ def test_a_rerun_into_the_same_folder_leaves_no_stale_recording(tmp_path):
     second = record_scenario(scen, tmp_path, outputs=("mcap",))
     assert second.rrd is None and not (tmp_path / "run.rrd").exists()
     assert load(second.mcap).result.n_samples == 200
+
+
+def _rotate(q: dict, v: np.ndarray) -> np.ndarray:
+    """Rotate v by the unit quaternion q = {x, y, z, w}."""
+    u, w = np.array([q["x"], q["y"], q["z"]]), q["w"]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_foxglove_frames_compose_to_the_arm_kinematics(rich):
+    """Chaining /tf from world reproduces kinematics.joint_positions (and the scene's link
+    cylinders end at the next joint), so Foxglove's 3D panel draws the arm where it is."""
+    from fjmj import kinematics as kin
+    from fjmj import mjcf
+
+    scen, result, path, _ = rich
+    u = mjcf.link_direction(scen.params)
+    with open(path, "rb") as f:
+        messages = [(m.log_time, json.loads(m.data)) for _, _, m in
+                    make_reader(f).iter_messages(topics=["/tf"])]
+    for ns, msg in messages[::25]:
+        k = round(ns / 1e6)
+        frames = {"world": (np.zeros(3), {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0})}
+        for tf in msg["transforms"]:  # parents come before children
+            p_pos, p_rot = frames[tf["parent_frame_id"]]
+            t = np.array([tf["translation"][a] for a in "xyz"])
+            pos = p_pos + _rotate(p_rot, t)
+            # compose rotations: world_R_child = world_R_parent * parent_R_child
+            a, b = p_rot, tf["rotation"]
+            rot = {"w": a["w"] * b["w"] - a["x"] * b["x"] - a["y"] * b["y"] - a["z"] * b["z"],
+                   "x": a["w"] * b["x"] + a["x"] * b["w"] + a["y"] * b["z"] - a["z"] * b["y"],
+                   "y": a["w"] * b["y"] - a["x"] * b["z"] + a["y"] * b["w"] + a["z"] * b["x"],
+                   "z": a["w"] * b["z"] + a["x"] * b["y"] - a["y"] * b["x"] + a["z"] * b["w"]}
+            frames[tf["child_frame_id"]] = (pos, rot)
+        joints = kin.joint_positions(scen.params, result["x"][k, :2])
+        for i in range(2):
+            pos, rot = frames[f"link_{i}"]
+            tip = pos + _rotate(rot, scen.params.length[i] * u)
+            # A few roundings of unit-size quantities per chained frame.
+            np.testing.assert_allclose(pos, joints[i], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(tip, joints[i + 1], rtol=0, atol=1e-14)
