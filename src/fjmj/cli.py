@@ -8,11 +8,9 @@ import os
 import sys
 from pathlib import Path
 
+from fjmj.errors import UserError
+
 os.environ.setdefault("MUJOCO_GL", "disable")
-
-
-class UserError(Exception):
-    """An error the user caused (bad argument, bad file): one line, exit code 2."""
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -62,12 +60,9 @@ def cmd_export_model(args: argparse.Namespace) -> int:
 
 
 def _load(path: str, overrides: list[str]):
-    from fjmj.scenario import ScenarioError, load_scenario
+    from fjmj.scenario import load_scenario
 
-    try:
-        return load_scenario(path, overrides=overrides)
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from None
+    return load_scenario(path, overrides=overrides)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -143,33 +138,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _recording_error(exc: Exception) -> UserError:
-    return UserError(str(exc))
-
-
 def cmd_view(args: argparse.Namespace) -> int:
     """Show a recorded run in Rerun (building run.rrd from run.mcap if needed)."""
     import shutil
 
-    from fjmj.recording.mcap_reader import RecordingError
     from fjmj.recording.viewer import ensure_rrd, spawn_viewer, viewer_command, web_url
 
-    try:
-        rrd = ensure_rrd(args.path)
-        if args.save:
-            target = Path(args.save)
-            if target.resolve() != rrd.resolve():
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(rrd, target)
-            print(f"wrote {target}")
-            return 0
-        if args.web:
-            print(f"serving {rrd} on Rerun's web viewer: {web_url(args.port)}", flush=True)
-        else:
-            print(f"opening {rrd} in the Rerun viewer", flush=True)
-        code = spawn_viewer(rrd, web=args.web, port=args.port)
-    except RecordingError as exc:
-        raise _recording_error(exc) from None
+    rrd = ensure_rrd(args.path)
+    if args.save:
+        target = Path(args.save)
+        if target.resolve() != rrd.resolve():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(rrd, target)
+        print(f"wrote {target}")
+        return 0
+    if args.web:
+        print(f"serving {rrd} on Rerun's web viewer: {web_url(args.port)}", flush=True)
+    else:
+        print(f"opening {rrd} in the Rerun viewer", flush=True)
+    code = spawn_viewer(rrd, web=args.web, port=args.port)
     if code != 0:
         raise UserError(f"the viewer exited with code {code} ({' '.join(viewer_command(rrd))}); "
                         "without a display, use --web or --save FILE.rrd")
@@ -179,24 +166,17 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     """Write the figure set (Figs. 2-7) of a recorded run."""
     from fjmj import plots
-    from fjmj.recording.mcap_reader import RecordingError
 
-    try:
-        paths = plots.plot_recording(args.path, args.out)
-    except RecordingError as exc:
-        raise _recording_error(exc) from None
+    paths = plots.plot_recording(args.path, args.out)
     print(f"wrote {len(paths)} figures in {paths[0].parent if paths else args.out}")
     return 0
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
     """Turn a killed run's partial MCAP into a valid, indexed MCAP."""
-    from fjmj.recording.mcap_reader import RecordingError, recover
+    from fjmj.recording.mcap_reader import recover
 
-    try:
-        report = recover(args.file, args.output)
-    except RecordingError as exc:
-        raise _recording_error(exc) from None
+    report = recover(args.file, args.output)
     tail = "the input was complete" if report.complete else f"input ended: {report.stopped}"
     print(f"wrote {args.output}: {report.messages} messages, {report.blocks} full-rate blocks "
           f"({report.steps} control steps); {tail}")

@@ -20,6 +20,7 @@ from fjmj import disturbances as dist
 from fjmj import dynamics as dyn
 from fjmj import mjcf, observers, references, sensors
 from fjmj.controllers.paper import PaperController, PaperGains
+from fjmj.errors import UserError
 from fjmj.params import MASS_DISTRIBUTIONS, PRESETS, ROTOR_PLACEMENTS, ZERO_ANGLES, RobotParams
 
 PLANTS = ("mujoco", "analytic")
@@ -29,7 +30,7 @@ CONTROLLERS = {"paper": (PaperGains, PaperController)}
 STABILITY_LIMIT = 2.0
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError, ValueError):
     """A user error in a scenario file, as one line: 'FILE: key.path: expected ...'."""
 
 
@@ -335,7 +336,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> S
         kind = kind if isinstance(kind, str) else None
         if kind in dist.CARTESIAN:
             tip_parts.append(_variant(table, dist.CARTESIAN, n))
-        else:
+        else:  # the merged registry only makes an unknown kind's error list every kind
             extra = {"seed": seed} if kind == "noise" and "seed" not in item else None
             joint_parts.append(_variant(table, {**dist.SIGNALS, **dist.CARTESIAN}, n,
                                         extra=extra))
@@ -353,8 +354,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> S
     if x0 is not None:
         run = dataclasses.replace(run, x0=tuple(x0.tolist()))
     rt.finish()
-    ratio = run.control_period / plant.timestep
-    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+    if not _whole(run.control_period / plant.timestep):
         raise root.error("run.control_period", f"a whole multiple of plant.timestep = "
                          f"{plant.timestep:g} s, got {run.control_period:g}")
     sensor_model = _sensors(root.table("sensors"), n, run.seed)
@@ -365,6 +365,12 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "") -> S
                     tip_forces=tuple(tip_parts), constraints=constraints,
                     controller_kind=controller_kind, gains=gains, run=run,
                     sensors=sensor_model, record=record)
+
+
+def _whole(ratio: float) -> bool:
+    """True when `ratio` is a whole number >= 1 (to 1e-9 relative: rates and periods are
+    decimal floats, so 0.003 / 0.001 is 2.9999999999999996)."""
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
 
 
 def _peek_seed(root: _Table) -> int:
@@ -404,8 +410,7 @@ def _record(table: _Table, control_rate: float) -> RecordConfig:
     rates = {}
     for key, default in (("display_rate", 100.0), ("view_rate", 50.0)):
         rate = table.number(key, min(default, control_rate), low=0.0, low_open=True)
-        ratio = control_rate / rate
-        if rate > control_rate * (1 + 1e-12) or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        if rate > control_rate * (1 + 1e-12) or not _whole(control_rate / rate):
             raise table.error(key, f"a rate that divides the control rate {control_rate:g} Hz "
                               f"(control rate / k for a whole k >= 1), got {rate:g}")
         rates[key] = rate

@@ -16,12 +16,13 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from fjmj.errors import UserError
 from fjmj.recording import columns
 from fjmj.recording.mcap_writer import BLOCK_HEADER, BLOCK_TOPIC, CHUNK_SIZE
 from fjmj.runner import RunResult
 
 
-class RecordingError(ValueError):
+class RecordingError(UserError, ValueError):
     """A file that is not an fjmj recording (or not MCAP at all): one line."""
 
 
