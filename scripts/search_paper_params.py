@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from fjmj import metrics
-from fjmj.reproduction import run_scenario
 from fjmj.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,7 +25,7 @@ K_PRINTED = np.array([[2.5, 2.5], [4.5, 4.5], [0.1, 0.15], [5.0, 25.0]])
 
 def evaluate(overrides):
     scen = load_scenario(SCENARIO, overrides=overrides)
-    res = run_scenario(scen)
+    res = scen.simulate()
     met = metrics.compute(res)
     cl = metrics.claims(res, met, duration=scen.run.duration)
     return res, met, cl

@@ -8,7 +8,6 @@ import pytest
 from fjmj import dynamics as dyn
 from fjmj.constraints import ConstantBounds
 from fjmj.disturbances import Constant, PaperDecay
-from fjmj.reproduction import run_scenario
 from fjmj.runner import make_plant, run_closed_loop
 from fjmj.scenario import load_scenario
 
@@ -22,8 +21,8 @@ def test_mujoco_and_analytic_plants_agree_under_the_paper_law():
     per step (c ~ 100 flops) and the closed loop amplified a 1e-8 perturbation by < 1e2 in
     2 s, so after N = 2000 steps the bound is N c eps |x| 1e2 ≈ 5e-9 (measured: ~1e-15)."""
     scen = load_scenario(SCEN, overrides=["run.duration=2.0"])
-    a = run_scenario(scen, plant="mujoco")
-    b = run_scenario(scen, plant="analytic")
+    a = scen.simulate(plant="mujoco")
+    b = scen.simulate(plant="analytic")
     assert a.status == b.status == "completed"
     scale = max(1.0, np.abs(b["x"]).max())
     bound = 2000 * 100 * EPS * scale * 1e2
@@ -115,14 +114,14 @@ def test_control_period_holds_input_over_substeps(plant):
 
 def test_same_scenario_same_result():
     scen = load_scenario(SCEN, overrides=["run.duration=0.3"])
-    a, b = run_scenario(scen), run_scenario(scen)
+    a, b = scen.simulate(), scen.simulate()
     np.testing.assert_array_equal(a["x"], b["x"])
     np.testing.assert_array_equal(a["u"], b["u"])
 
 
 def test_disturbance_recorded_is_the_paper_signal():
     scen = load_scenario(SCEN, overrides=["run.duration=0.1"])
-    res = run_scenario(scen)
+    res = scen.simulate()
     np.testing.assert_array_equal(res["d"], np.array([PaperDecay(n=2).value(t)
                                                       for t in res["t"]]))
 

@@ -46,3 +46,12 @@ def tip_force_torque(params: RobotParams, q: np.ndarray, link: int,
     tau = np.zeros(params.n)
     tau[: link + 1] = np.cross(lever, np.asarray(force, dtype=np.float64)) @ AXIS
     return tau
+
+
+def tip_forces_torque(params: RobotParams, q: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    """Joint torques (n,) N·m of world-frame forces (n, 3) N, one at each link's tip."""
+    tau = np.zeros(params.n)
+    for link, force in enumerate(forces):
+        if np.any(force):
+            tau += tip_force_torque(params, q, link, force)
+    return tau

@@ -22,12 +22,6 @@ MAIN_VARIANT = "paper observer, mujoco"
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_2link.toml"
 
 
-def run_scenario(scen: Scenario, *, plant: str | None = None,
-                 progress: Callable[[float], None] | None = None) -> RunResult:
-    """Run a scenario on its plant (or on `plant`, "mujoco" or "analytic")."""
-    return scen.simulate(plant=plant, progress=progress)
-
-
 def with_observer(scen: Scenario, kind: str, gain: float = 1.0) -> Scenario:
     """The same scenario with another observer."""
     gains = dataclasses.replace(scen.gains, observer=observers.ObserverParams(kind=kind,
@@ -79,7 +73,7 @@ def reproduce(out_dir: str | Path, *, scenario: str | Path = DEFAULT_SCENARIO,
             if name == MAIN_VARIANT:  # recorded: its figures are drawn from the MCAP file
                 res = record_scenario(scen, tmp, plant=plant, outputs=("mcap",)).result
             else:
-                res = run_scenario(scen, plant=plant)
+                res = scen.simulate(plant=plant)
             met = metrics.compute(res)
             results[name] = (scen, res, met)
             log(f"  {res.status}: {res.message} (wall {res.wall_time:.1f} s)")

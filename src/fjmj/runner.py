@@ -59,9 +59,7 @@ class AnalyticPlant:
 
     def set_tip_forces(self, forces: np.ndarray) -> None:
         """Tip forces (n, 3) N as joint torques J_tip^T F at the current q, held over the step."""
-        q = self._x[: self.n]
-        self._tip = sum((kin.tip_force_torque(self.params, q, i, f)
-                         for i, f in enumerate(forces) if np.any(f)), np.zeros(self.n))
+        self._tip = kin.tip_forces_torque(self.params, self._x[: self.n], forces)
 
     def step(self, nstep: int = 1) -> None:
         d = self._d + self._tip
@@ -190,8 +188,7 @@ def run_closed_loop(
             d = disturbance.value(t)
             if tip_force_parts:
                 f_tip = tip_forces(tip_force_parts, n, t)
-                d_total = d + sum((kin.tip_force_torque(plant.params, x[:n], i, f)
-                                   for i, f in enumerate(f_tip) if np.any(f)), np.zeros(n))
+                d_total = d + kin.tip_forces_torque(plant.params, x[:n], f_tip)
                 arrays["f_tip"][k] = f_tip
             else:
                 d_total = d

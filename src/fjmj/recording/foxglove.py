@@ -23,7 +23,7 @@ def _obj(title: str, props: dict, required: list[str] | None = None) -> dict:
 
 
 _NUM = {"type": "number"}
-_TIME = _obj("time", {"sec": {"type": "integer", "minimum": 0},
+TIME = _obj("time", {"sec": {"type": "integer", "minimum": 0},
                       "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
 _VEC3 = _obj("foxglove.Vector3", {"x": _NUM, "y": _NUM, "z": _NUM})
 _QUAT = _obj("foxglove.Quaternion", {"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
@@ -36,14 +36,14 @@ def _array(items: dict) -> dict:
 
 
 JOINT_STATES = _obj("foxglove.JointStates", {
-    "timestamp": _TIME,
+    "timestamp": TIME,
     "joints": _array(_obj("foxglove.JointState", {
         "name": {"type": "string"}, "position": _NUM, "velocity": _NUM, "effort": _NUM,
     }, required=["name"])),
 })
 FRAME_TRANSFORMS = _obj("foxglove.FrameTransforms", {
     "transforms": _array(_obj("foxglove.FrameTransform", {
-        "timestamp": _TIME, "parent_frame_id": {"type": "string"},
+        "timestamp": TIME, "parent_frame_id": {"type": "string"},
         "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT,
     })),
 })
@@ -54,7 +54,7 @@ _CUBE = _obj("foxglove.CubePrimitive", {"pose": _POSE, "size": _VEC3, "color": _
 SCENE_UPDATE = _obj("foxglove.SceneUpdate", {
     "deletions": _array({"type": "object"}),
     "entities": _array(_obj("foxglove.SceneEntity", {
-        "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "timestamp": TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
         "lifetime": _obj("duration", {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}),
         "frame_locked": {"type": "boolean"},
         "metadata": _array(_obj("foxglove.KeyValuePair", {"key": {"type": "string"},
@@ -67,7 +67,6 @@ SCENE_UPDATE = _obj("foxglove.SceneUpdate", {
         "models": _array({"title": "foxglove.ModelPrimitive", "type": "object"}),
     })),
 })
-SCHEMAS = {s["title"]: s for s in (JOINT_STATES, FRAME_TRANSFORMS, SCENE_UPDATE)}
 
 
 def schema_bytes(schema: dict) -> bytes:
@@ -100,7 +99,7 @@ def frame_offsets(params: RobotParams) -> np.ndarray:
     return out
 
 
-def _quat_to(direction: np.ndarray) -> dict:
+def z_axis_to(direction: np.ndarray) -> dict:
     """Orientation that turns a primitive's +z axis onto `direction` (in the x-z plane)."""
     beta = math.atan2(float(direction[0]), float(direction[2]))
     return {"x": 0.0, "y": math.sin(beta / 2), "z": 0.0, "w": math.cos(beta / 2)}
@@ -136,7 +135,7 @@ def arm_scene(params: RobotParams) -> dict:
         d = 2 * mjcf.LINK_RADIUS
         entities.append(_entity(
             links[i],
-            cylinders=[{"pose": _pose(0.5 * length * u, _quat_to(u)),
+            cylinders=[{"pose": _pose(0.5 * length * u, z_axis_to(u)),
                         "size": {"x": d, "y": d, "z": length}, "bottom_scale": 1.0,
                         "top_scale": 1.0, "color": link_color}],
             spheres=[{"pose": _pose([0, 0, 0]), "size": {"x": 1.5 * d, "y": 1.5 * d,

@@ -47,7 +47,7 @@ def block_schema(layout: list[columns.ArraySpec]) -> dict:
 
 def _json_schema(title: str, fields: dict[str, str]) -> dict:
     props = {k: {"description": v} for k, v in fields.items()}
-    props["timestamp"] = foxglove._TIME
+    props["timestamp"] = foxglove.TIME
     return {"title": title, "type": "object", "properties": props, "required": list(props)}
 
 

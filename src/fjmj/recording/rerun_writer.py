@@ -98,18 +98,20 @@ def _plots(rec: rr.RecordingStream, result: RunResult, n: int, times: list) -> d
 
 
 def _quat_z_to(direction: np.ndarray) -> list[float]:
-    q = foxglove._quat_to(direction)
+    q = foxglove.z_axis_to(direction)
     return [q["x"], q["y"], q["z"], q["w"]]
 
 
 def _arm(rec: rr.RecordingStream, result: RunResult, params: RobotParams, rows: np.ndarray,
-         times: list, control_period: float) -> None:
-    """Links, rotors, tip trail and disturbance arrows at the view rate, in the world frame."""
+         times: list, stride: int) -> None:
+    """Links, rotors, tip trail and disturbance arrows at the view-rate `rows` (every
+    `stride`-th control step), in the world frame."""
     n = params.n
     u = mjcf.link_direction(params)
     x = np.nan_to_num(result["x"])
     q, theta = x[:, :n], x[:, 2 * n:3 * n]
-    joints = kin.joint_positions(params, q[rows])  # (F, n + 1, 3)
+    all_joints = kin.joint_positions(params, q)  # (T, n + 1, 3), every step (the trail)
+    joints = all_joints[rows]
     psi = np.cumsum(q[rows], axis=1)  # link rotation from the home pose
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     for i in range(n):
@@ -134,9 +136,8 @@ def _arm(rec: rr.RecordingStream, result: RunResult, params: RobotParams, rows: 
         rec.send_columns(rotor, indexes=times, columns=rr.Transform3D.columns(
             translation=joints[:, i], quaternion=foxglove.y_rotation(rotor_angle)))
     # Tip trail: the last TRAIL_SECONDS of the end effector's path, one strip per frame.
-    all_tips = kin.joint_positions(params, q)[:, -1]
-    keep = max(2, round(TRAIL_SECONDS / control_period))
-    stride = max(1, (rows[1] - rows[0]) if rows.size > 1 else 1)
+    all_tips = all_joints[:, -1]
+    keep = max(2, round(TRAIL_SECONDS / result.dt))
     strips = [all_tips[max(0, k - keep): k + 1: stride] for k in rows]
     rec.log("/world/tip_trail", rr.LineStrips3D.from_fields(colors=[[240, 200, 60]],
                                                             radii=[0.008]), static=True)
@@ -206,7 +207,7 @@ def write_rrd(result: RunResult, params: RobotParams, path: str | Path, *, name:
                                          media_type=rr.MediaType.MARKDOWN), static=True)
     panels = _plots(rec, result, n, full)
     if rows.size:
-        _arm(rec, result, params, rows, view, dt)
+        _arm(rec, result, params, rows, view, stride)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     rec.save(tmp, default_blueprint=blueprint(panels, float(params.length.sum())))
