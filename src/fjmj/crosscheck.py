@@ -197,12 +197,15 @@ def smooth_inputs(rng: np.random.Generator, n: int, *, amp: float, components: i
 def analytic_rollout(params: RobotParams, x0: np.ndarray, u_of_t, d_of_t, dt: float,
                      steps: int) -> np.ndarray:
     """Analytic RK4 rollout with u, d sampled at the start of each step; returns (steps+1, 4n)."""
-    model = dyn.ChainModel.from_params(params)
+    arrays = dyn.ChainModel.from_params(params).arrays
+    step = dyn.rk4_stepper()
     xs = np.empty((steps + 1, 4 * params.n))
     xs[0] = x0
     for k in range(steps):
         t = k * dt
-        xs[k + 1] = dyn.rk4_step(model, xs[k], u_of_t(t), d_of_t(t), dt)
+        u, d = (np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64),
+                                                     (params.n,))) for v in (u_of_t(t), d_of_t(t)))
+        xs[k + 1] = step(arrays, xs[k], u, d, float(dt), 1)
     return xs
 
 

@@ -1,8 +1,8 @@
 """Analytic flexible-joint model: M(q), C(q, q̇) from Christoffel symbols, G(q), and eq. (2).
 
 This module never imports MuJoCo. Every function is a pure function of a `ChainModel` (constant
-arrays computed once from `RobotParams`) and the state. Functions accept a leading batch shape:
-q of shape (..., n) gives M of shape (..., n, n).
+arrays computed once from `RobotParams`) and the state. The public functions accept a leading
+batch shape: q of shape (..., n) gives M of shape (..., n, n); the kernels (`*_k`) take one state.
 
 Geometry. Link a points along the absolute angle phi_a = phi0 + q_0 + ... + q_a in the vertical
 plane (phi0 = 0 for "horizontal", -pi/2 for "down"); height is l sin(phi). With L_a^i = l_a for
@@ -140,10 +140,30 @@ def _f64(a) -> np.ndarray:
     return np.asarray(a, dtype=np.float64)
 
 
-# Kernels: single-state functions of the `ChainArrays` and the state, in the numpy subset that
-# numba compiles (`fjmj.compiled`). They also broadcast over leading batch axes, which the
-# public wrappers below use; a batched call is the same operations per state, so it equals a
-# loop of single calls bit for bit.
+def _per_state(kern, c: ChainArrays, *arrays: np.ndarray):
+    """`kern(c, *arrays)` for every state of the leading batch shape, stacked.
+
+    The kernels work on one state (q (n,), x (4n,)): with scalar loops and no batch axis,
+    their compiled twins make few temporaries. A batch is the same call per state, so it
+    equals a loop of single calls bit for bit. The arrays share one batch shape.
+    """
+    if arrays[0].ndim == 1:
+        return kern(c, *arrays)
+    batch = arrays[0].shape[:-1]
+    flat = [np.reshape(a, (-1, a.shape[-1])) for a in arrays]
+    count = flat[0].shape[0]
+    rows = [kern(c, *(f[i] for f in flat)) for i in range(count)] or \
+        [kern(c, *(np.zeros(f.shape[-1]) for f in flat))]  # an empty batch: shapes only
+    single = isinstance(rows[0], tuple)
+    parts = list(zip(*rows, strict=True)) if single else [rows]
+    out = tuple(np.stack(p)[:count].reshape(batch + p[0].shape) for p in parts)
+    return out if single else out[0]
+
+
+# Kernels: functions of the `ChainArrays` and one state, in the numpy subset that numba
+# compiles (`fjmj.compiled`). The angle sums and directions also broadcast over leading batch
+# axes (kinematics uses that over a trajectory); M, C and what uses them take one state, as
+# scalar loops, and the public wrappers below loop over a batch (`_per_state`).
 
 
 @kernel
@@ -166,32 +186,37 @@ def reverse_cumulative_k(w):
 
 @kernel
 def matvec_k(A, v):
-    """A v over the last two axes of A (..., n, m) and the last of v (..., m): sequential sums."""
-    out = A[..., :, 0] * v[..., 0, None]
-    for j in range(1, v.shape[-1]):
-        out = out + A[..., :, j] * v[..., j, None]
+    """A v for A (n, m) and v (m,): each row summed in order from column 0."""
+    n, m = A.shape
+    out = np.empty(n)
+    for i in range(n):
+        acc = A[i, 0] * v[0]
+        for j in range(1, m):
+            acc = acc + A[i, j] * v[j]
+        out[i] = acc
     return out
 
 
 @kernel
 def solve_spd_k(M, b):
-    """x = M⁻¹ b for a symmetric positive definite M (..., n, n), b (..., n).
+    """x = M⁻¹ b for a symmetric positive definite M (n, n) and b (n,).
 
     Gaussian elimination without pivoting (backward stable for SPD matrices, like Cholesky).
     """
+    n = b.shape[0]
     A = M.copy()
     x = b.copy()
-    n = x.shape[-1]
     for k in range(n - 1):
         for i in range(k + 1, n):
-            f = A[..., i, k : k + 1] / A[..., k, k : k + 1]
-            A[..., i, :] -= f * A[..., k, :]
-            x[..., i : i + 1] -= f * x[..., k : k + 1]
+            f = A[i, k] / A[k, k]
+            for j in range(n):
+                A[i, j] -= f * A[k, j]
+            x[i] -= f * x[k]
     for i in range(n - 1, -1, -1):
-        s = x[..., i : i + 1].copy()
+        s = x[i]
         for j in range(i + 1, n):
-            s = s - A[..., i, j : j + 1] * x[..., j : j + 1]
-        x[..., i : i + 1] = s / A[..., i, i : i + 1]
+            s = s - A[i, j] * x[j]
+        x[i] = s / A[i, i]
     return x
 
 
@@ -209,51 +234,73 @@ def direction_k(c, q):
 
 
 @kernel
-def relative_angles_k(q):
-    """phi_a - phi_b, (..., n, n); independent of the zero-angle convention."""
-    psi = cumulative_k(q)
-    return psi[..., :, None] - psi[..., None, :]
-
-
-@kernel
 def suffix_sums_k(X):
-    """(tri^T X tri)_jk = Σ_{a≥j, b≥k} X_ab over the last two axes (sequential sums)."""
-    Y = X.copy()
-    n = X.shape[-1]
+    """Σ_{a≥j, b≥k} X_ab of X (n, n), in place: the rows summed from the end, then the columns."""
+    n = X.shape[0]
     for a in range(n - 2, -1, -1):
-        Y[..., a, :] += Y[..., a + 1, :]
+        for b in range(n):
+            X[a, b] += X[a + 1, b]
     for b in range(n - 2, -1, -1):
-        Y[..., :, b] += Y[..., :, b + 1]
-    return Y
+        for a in range(n):
+            X[a, b] += X[a, b + 1]
+    return X
 
 
 @kernel
 def mass_matrix_k(c, q):
-    """M(q), (..., n, n), symmetric (see `mass_matrix`)."""
-    M = suffix_sums_k(c.D * np.cos(relative_angles_k(q))) + c.inertia_sum
-    # Symmetrise exactly (the two suffix sums round differently on each side).
-    return 0.5 * (M + np.swapaxes(M, -1, -2))
+    """M(q) (n, n) at one state q (n,), symmetric (see `mass_matrix`)."""
+    n = q.shape[0]
+    psi = cumulative_k(q)
+    X = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            X[a, b] = c.D[a, b] * np.cos(psi[a] - psi[b])
+    suffix_sums_k(X)
+    # + Σ I, then symmetrised exactly (the two suffix sums round differently on each side).
+    M = np.empty((n, n))
+    for j in range(n):
+        for k in range(n):
+            M[j, k] = 0.5 * ((X[j, k] + c.inertia_sum[j, k]) + (X[k, j] + c.inertia_sum[k, j]))
+    return M
 
 
 @kernel
 def mass_matrix_derivative_k(c, q):
-    """dM/dq_m, (..., n, n, n) indexed [..., m, j, k] (see `mass_matrix_derivative`)."""
-    X = (-c.D * np.sin(relative_angles_k(q)))[..., None, :, :] * c.sign
-    dM = suffix_sums_k(X)
-    return 0.5 * (dM + np.swapaxes(dM, -1, -2))
+    """dM/dq_m (n, n, n) indexed [m, j, k] at one state q (n,) (see `mass_matrix_derivative`)."""
+    n = q.shape[0]
+    psi = cumulative_k(q)
+    S = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            S[a, b] = -c.D[a, b] * np.sin(psi[a] - psi[b])
+    dM = np.empty((n, n, n))
+    X = np.empty((n, n))
+    for m in range(n):
+        for a in range(n):
+            for b in range(n):
+                X[a, b] = S[a, b] * c.sign[m, a, b]
+        suffix_sums_k(X)
+        for j in range(n):
+            for k in range(n):
+                dM[m, j, k] = 0.5 * (X[j, k] + X[k, j])
+    return dM
 
 
 @kernel
 def coriolis_k(c, q, dq):
-    """C(q, q̇) from the Christoffel symbols, (..., n, n) (see `coriolis_matrix`)."""
+    """C(q, q̇) (n, n) from the Christoffel symbols at one state (see `coriolis_matrix`)."""
     dM = mass_matrix_derivative_k(c, q)
-    # C_kj = ½ Σ_i T[i, k, j] q̇_i with T[i, k, j] = dM[i, k, j] + dM[j, k, i] - dM[k, i, j],
-    # all of T in one pass, then the sum over i in order from 0.
-    T = dM + np.swapaxes(dM, -1, -3) - np.swapaxes(dM, -2, -3)
-    acc = 0.0 + T[..., 0, :, :] * dq[..., 0, None, None]
-    for i in range(1, q.shape[-1]):
-        acc = acc + T[..., i, :, :] * dq[..., i, None, None]
-    return 0.5 * acc
+    n = q.shape[0]
+    C = np.empty((n, n))
+    # C_kj = ½ Σ_i T[i, k, j] q̇_i, T[i, k, j] = dM[i, k, j] + dM[j, k, i] - dM[k, i, j],
+    # summed over i in order from 0.
+    for k in range(n):
+        for j in range(n):
+            acc = 0.0 + (dM[0, k, j] + dM[j, k, 0] - dM[k, 0, j]) * dq[0]
+            for i in range(1, n):
+                acc = acc + (dM[i, k, j] + dM[j, k, i] - dM[k, i, j]) * dq[i]
+            C[k, j] = 0.5 * acc
+    return C
 
 
 @kernel
@@ -346,12 +393,12 @@ def mass_matrix(model: ChainModel | RobotParams, q: np.ndarray) -> np.ndarray:
     Returns:
         (..., n, n) kg·m², symmetric positive definite.
     """
-    return mass_matrix_k(_model(model).arrays, _f64(q))
+    return _per_state(mass_matrix_k, _model(model).arrays, _f64(q))
 
 
 def mass_matrix_derivative(model: ChainModel | RobotParams, q: np.ndarray) -> np.ndarray:
     """Partial derivatives dM/dq_m, shape (..., n, n, n) indexed [..., m, j, k], in kg·m²/rad."""
-    return mass_matrix_derivative_k(_model(model).arrays, _f64(q))
+    return _per_state(mass_matrix_derivative_k, _model(model).arrays, _f64(q))
 
 
 def coriolis_matrix(model: ChainModel | RobotParams, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -369,7 +416,7 @@ def coriolis_matrix(model: ChainModel | RobotParams, q: np.ndarray, dq: np.ndarr
         (..., n, n) kg·m²/s.
     """
     q, dq = np.broadcast_arrays(_f64(q), _f64(dq))
-    return coriolis_k(_model(model).arrays, q, dq)
+    return _per_state(coriolis_k, _model(model).arrays, q, dq)
 
 
 def gravity_vector(model: ChainModel | RobotParams, q: np.ndarray) -> np.ndarray:
@@ -387,7 +434,7 @@ def potential_energy(model: ChainModel | RobotParams, q: np.ndarray) -> np.ndarr
 def bias_torque(model: ChainModel | RobotParams, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
     """C(q, q̇) q̇ + G(q), shape (..., n), in N·m (MuJoCo's qfrc_bias on the link joints)."""
     q, dq = np.broadcast_arrays(_f64(q), _f64(dq))
-    return bias_k(_model(model).arrays, q, dq)
+    return _per_state(bias_k, _model(model).arrays, q, dq)
 
 
 def spring_torque(model: ChainModel | RobotParams, q: np.ndarray,
@@ -438,7 +485,7 @@ def accelerations(
     Returns:
         q̈ and θ̈, each (..., n) in rad/s².
     """
-    return accelerations_k(_model(model).arrays, *_inputs(model, x, u, d))
+    return _per_state(accelerations_k, _model(model).arrays, *_inputs(model, x, u, d))
 
 
 def state_derivative(
@@ -448,7 +495,7 @@ def state_derivative(
     d: np.ndarray,
 ) -> np.ndarray:
     """Right-hand side ẋ of eq. (2), shape (..., 4n)."""
-    return state_derivative_k(_model(model).arrays, *_inputs(model, x, u, d))
+    return _per_state(state_derivative_k, _model(model).arrays, *_inputs(model, x, u, d))
 
 
 def rk4_step(
@@ -459,7 +506,20 @@ def rk4_step(
     dt: float,
 ) -> np.ndarray:
     """One classical RK4 step of eq. (2) with u and d held over the step (as MuJoCo's RK4 does)."""
-    return rk4_k(_model(model).arrays, *_inputs(model, x, u, d), float(dt))
+    dt = float(dt)
+    return _per_state(lambda c, x, u, d: rk4_k(c, x, u, d, dt), _model(model).arrays,
+                      *_inputs(model, x, u, d))
+
+
+def rk4_stepper():
+    """`rk4_steps_k` as the plants call it: its compiled twin where numba is installed
+    (bit-identical to the reference, tests/test_engine.py; compiled on first use and cached on
+    disk), else the reference itself. Called as f(model.arrays, x (4n,), u, d, dt, nstep)."""
+    from fjmj import compiled
+
+    if compiled.available():
+        return compiled.jit(rk4_steps_k)
+    return rk4_steps_k
 
 
 def energy(model: ChainModel | RobotParams, x: np.ndarray) -> np.ndarray:

@@ -256,8 +256,8 @@ class AnalyticPlant:
 
     def step(self, nstep: int = 1, *, forward: bool = True) -> None:
         d = self._d + self._tip
-        for _ in range(nstep):
-            self._x = dyn.rk4_step(self.model, self._x, self._u, d, self.dt)
+        x = np.ascontiguousarray(self._x, dtype=np.float64)
+        self._x = dyn.rk4_stepper()(self.model.arrays, x, self._u, d, self.dt, int(nstep))
 
     def warnings(self) -> dict[str, int]:
         return {}
