@@ -46,14 +46,14 @@ def test_transformed_dynamics_eq7_matches_finite_difference_of_s():
 
 def test_filter_exact_step_is_stable_where_explicit_euler_diverges():
     """ω = 1e-4, Δt = 1 ms, β = 1: explicit Euler multiplies e by (1 - 10 e²) and blows up."""
-    omega, dt, beta = np.array([1e-4]), 1e-3, 1.0
-    a = np.array([0.0])
-    g_exact, g_euler = np.array([1.0]), np.array([1.0])
+    omega, dt, beta = np.array([[1e-4]]), 1e-3, 1.0  # (3, n)-shaped like the law's, 1 × 1 here
+    a = np.array([[0.0]])
+    g_exact, g_euler = np.array([[1.0]]), np.array([[1.0]])
     for _ in range(5):
         g_exact = paper.filter_advance(a, g_exact, beta, omega, dt)
         g_euler = g_euler + dt * paper.filter_rate(a, g_euler, beta, omega)
-    assert abs(g_euler[0]) > 1e100 or not np.isfinite(g_euler[0])
-    assert 0 < g_exact[0] < 0.1
+    assert abs(g_euler[0, 0]) > 1e100 or not np.isfinite(g_euler[0, 0])
+    assert 0 < g_exact[0, 0] < 0.1
     # It is the exact solution of ė = -(β³/ω)e³: compare with a fine RK4 reference.
     e, sub = 1.0, 200000
     hstep = dt / sub
@@ -63,7 +63,7 @@ def test_filter_exact_step_is_stable_where_explicit_euler_diverges():
         k3 = -((e + hstep / 2 * k2) ** 3) / 1e-4
         k4 = -((e + hstep * k3) ** 3) / 1e-4
         e += hstep / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    one = paper.filter_advance(a, np.array([1.0]), beta, omega, dt)[0]
+    one = paper.filter_advance(a, np.array([[1.0]]), beta, omega, dt)[0, 0]
     assert abs(one - 1 / np.sqrt(21.0)) <= 4 * EPS
     assert abs(one - e) <= 1e-9  # RK4 reference error at 5 ns steps
 

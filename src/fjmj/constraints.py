@@ -99,15 +99,24 @@ CONSTRAINTS = {"constant": ConstantBounds, "funnel": ExponentialFunnel}
 def constrained_quantities_k(x, x_d):
     """(4, n): z1 = x1 - x_d, x2, x3, x4 from the state x (4n,) and reference x_d (n,)."""
     n = x_d.shape[-1]
-    out = x.copy().reshape(4, n)
-    out[0] -= x_d
+    out = np.empty((4, n))
+    for i in range(n):
+        out[0, i] = x[i] - x_d[i]
+    for j in range(1, 4):
+        for i in range(n):
+            out[j, i] = x[j * n + i]
     return out
 
 
 @kernel
 def margins_k(values, lower, upper):
     """min(value + F_j1, F_j2 - value), (4, n) (see `margins`)."""
-    return np.minimum(values + lower, upper - values)
+    rows, n = values.shape
+    out = np.empty((rows, n))
+    for j in range(rows):
+        for i in range(n):
+            out[j, i] = np.minimum(values[j, i] + lower[j, i], upper[j, i] - values[j, i])
+    return out
 
 
 def constrained_quantities(x: np.ndarray, x_d: np.ndarray, n: int) -> np.ndarray:

@@ -159,6 +159,25 @@ def mujoco_advance_k(plant, u, d, f_tip, q, tip):
 
 
 @kernel
+def all_finite_k(a):
+    """np.all(np.isfinite(a)) of a 1-D array, without a temporary."""
+    for i in range(a.shape[0]):
+        if not np.isfinite(a[i]):
+            return False
+    return True
+
+
+@kernel
+def all_positive_k(a):
+    """not np.any(a <= 0) of a 2-D array (NaN counts as positive, as there), without a temporary."""
+    for j in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            if a[j, i] <= 0.0:
+                return False
+    return True
+
+
+@kernel
 def run_steps_k(k0, k1, delay, ideal, noise, resolution, rows, law_params, law_state, table,
                 plant, tip_chain, tip):
     """Control steps k0..k1-1 (see the module docstring); returns (code, k) where it stopped.
@@ -185,22 +204,22 @@ def run_steps_k(k0, k1, delay, ideal, noise, resolution, rows, law_params, law_s
             y_all[k] = x
         else:
             y_all[k] = measure_k(x, noise[k], resolution)
-        q = x[:n].copy()
+        q = x[:n]  # a view: x is read again only at the next step
         if tip:
             d_all[k] = d_signal[k] + tip_forces_torque_k(tip_chain, q, f_all[k])
         else:
             d_all[k] = d_signal[k]
-        if not np.all(np.isfinite(x)):
+        if not all_finite_k(x):
             return BAD_STATE, k
         margin = margins_k(constrained_quantities_k(x, ref_all[k, 0]), lower[k], upper[k])
         margin_all[k] = margin
-        if np.any(margin <= 0.0):
+        if not all_positive_k(margin):
             return VIOLATED, k
         y_used = y_all[max(k - delay, 0)]
         law_step(t_all[k], y_used, ref_all[k], lower[k], upper[k], d_lower[k], d_upper[k],
                  table[k], law_params, law_state, u, diag_all[k])
         u_all[k] = u
-        if not np.all(np.isfinite(u)):
+        if not all_finite_k(u):
             return BAD_CONTROL, k
         if advance(plant, u, d_signal[k], f_all[k], q, tip):
             return WARNED, k

@@ -56,26 +56,42 @@ KIND_CODES = {"none": 0, "paper": 1, "exact": 2}
 
 @kernel
 def observer_input_k(c, kind, gain, x, M, C, G):
-    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (see `observer_input`)."""
+    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (see `observer_input`).
+
+    Per joint, in this order: p = M q̇ (row sums from column 0), the spring K(q - θ), and
+    r = -p + C q̇ + G + spring ("paper") or c(-c p - Cᵀ q̇ + G + spring) ("exact").
+    """
     n = x.shape[-1] // 4
-    q = x[:n]
-    dq = x[n : 2 * n]
-    theta = x[2 * n : 3 * n]
+    r = np.zeros(n)
     if kind == 0:
-        return np.zeros(n)
-    spring = c.K * (q - theta)
-    p = matvec_k(M, dq)
-    if kind == 1:
-        return -p + matvec_k(C, dq) + G + spring
-    return gain * (-gain * p - matvec_k(np.swapaxes(C, -1, -2), dq) + G + spring)
+        return r
+    for i in range(n):
+        p = M[i, 0] * x[n]
+        cq = (C[i, 0] if kind == 1 else C[0, i]) * x[n]
+        for j in range(1, n):
+            p = p + M[i, j] * x[n + j]
+            cq = cq + (C[i, j] if kind == 1 else C[j, i]) * x[n + j]
+        spring = c.K[i] * (x[i] - x[2 * n + i])
+        if kind == 1:
+            r[i] = -p + cq + G[i] + spring
+        else:
+            r[i] = gain * (-gain * p - cq + G[i] + spring)
+    return r
 
 
 @kernel
 def estimate_k(kind, gain, z, M, dq):
     """d̂ = z + c M q̇ (n,), zero for kind 0 ("none")."""
+    n = z.shape[0]
+    d_hat = np.zeros(n)
     if kind == 0:
-        return np.zeros_like(z)
-    return z + gain * matvec_k(M, dq)
+        return d_hat
+    for i in range(n):
+        p = M[i, 0] * dq[0]
+        for j in range(1, n):
+            p = p + M[i, j] * dq[j]
+        d_hat[i] = z[i] + gain * p
+    return d_hat
 
 
 @kernel
@@ -89,7 +105,10 @@ def initial_state_k(kind, gain, M, dq, d_hat0):
 @kernel
 def advance_k(z, r, decay, gain):
     """Exact solution of ż = -c z + r over Δt with r held; decay = e^{-c Δt}."""
-    return decay * z + (1.0 - decay) * r / gain
+    out = np.empty(z.shape[0])
+    for i in range(z.shape[0]):
+        out[i] = decay * z[i] + (1.0 - decay) * r[i] / gain
+    return out
 
 
 def observer_input(

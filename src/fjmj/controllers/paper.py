@@ -26,7 +26,7 @@ from fjmj import observers
 from fjmj.compiled import kernel, put_k
 from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_k
 from fjmj.controllers.gains import positive_table as _rows
-from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k, solve_spd_k
+from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, solve_spd_k
 from fjmj.observers import advance_k, estimate_k, observer_input_k
 
 SECTION4_K = np.array([[2.5, 2.5], [4.5, 4.5], [0.1, 0.15], [5.0, 25.0]])
@@ -89,12 +89,21 @@ class SDF(NamedTuple):
 
 @kernel
 def sdf_k(v, F1, F2, dF1, dF2):
-    """Eq. (6) on (4, n) arrays: s, μ, ν, h (see `sdf`)."""
-    h = (F1 + v) * (F2 - v)
-    h2 = h * h
-    s = v / h
-    mu = (F1 * F2 + v * v) / h2
-    nu = -((dF1 * F2 + F1 * dF2 + (dF2 - dF1) * v) * v) / h2
+    """Eq. (6) on (4, n) arrays, element by element: s, μ, ν, h (see `sdf`)."""
+    rows, n = v.shape
+    s = np.empty((rows, n))
+    mu = np.empty((rows, n))
+    nu = np.empty((rows, n))
+    h = np.empty((rows, n))
+    for j in range(rows):
+        for i in range(n):
+            vi, a, b, da, db = v[j, i], F1[j, i], F2[j, i], dF1[j, i], dF2[j, i]
+            hi = (a + vi) * (b - vi)
+            h2 = hi * hi
+            h[j, i] = hi
+            s[j, i] = vi / hi
+            mu[j, i] = (a * b + vi * vi) / h2
+            nu[j, i] = -((da * b + a * db + (db - da) * vi) * vi) / h2
     return s, mu, nu, h
 
 
@@ -125,13 +134,19 @@ def filter_rate(a, gamma, beta, omega):
 
 @kernel
 def filter_advance(a, gamma, beta, omega, dt):
-    """Exact solution of eq. (9) over dt with a and β held.
+    """Exact solution of eq. (9) over dt with a and β held, element by element.
 
     With e = γ - a, ė = -(β³/ω) e³, so e(dt) = e / sqrt(1 + 2 β³ e² dt / ω): it shrinks
     monotonically for every step size.
     """
-    e = gamma - a
-    return a + e / np.sqrt(1.0 + 2.0 * (beta * beta * beta) * e * e * dt / omega)
+    rows, n = a.shape
+    out = np.empty((rows, n))
+    beta3 = beta * beta * beta
+    for j in range(rows):
+        for i in range(n):
+            e = gamma[j, i] - a[j, i]
+            out[j, i] = a[j, i] + e / np.sqrt(1.0 + 2.0 * beta3 * e * e * dt / omega[j, i])
+    return out
 
 
 @kernel
@@ -144,9 +159,9 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
     `ChainArrays`; obs_kind, obs_gain the observer (`observers.KIND_CODES`); decay =
     e^{-c dt}; dt s.
 
-    The terms that couple the joints (Γ1, τ², α2 = M A2 / K) are vector operations; the rest
-    of steps 1-4 is per joint, as the paper writes it, in loops over i on scalars (so the
-    compiled twin makes no temporary arrays there).
+    Steps 1-4 are per joint, as the paper writes them, in loops over i on scalars (so the
+    compiled twin makes few temporary arrays); the terms that couple the joints (C q̇ in Γ1,
+    τ², α2 = M A2 / K) are sums over j in order from 0.
 
     Returns:
         u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
@@ -164,12 +179,20 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
 
     s, mu, nu, h = sdf_k(constrained_quantities_k(x, x_d), lower, upper, d_lower,
                          d_upper)  # eq. (6)
-    w = s.copy()
-    w[1:] -= gamma  # eq. (8)
-    zeta = beta * w  # eq. (10)
+    w = np.empty((4, n))
+    zeta = np.empty((4, n))
+    rhs = np.empty(n)
+    for i in range(n):
+        for j in range(4):
+            w[j, i] = s[j, i] if j == 0 else s[j, i] - gamma[j - 1, i]  # eq. (8)
+            zeta[j, i] = beta * w[j, i]  # eq. (10)
+        cq = C[i, 0] * dq[0]
+        for j in range(1, n):
+            cq = cq + C[i, j] * dq[j]
+        rhs[i] = -cq - G[i] - c.K[i] * q[i] + d_hat[i]
     lam2 = lam * lam
     # The joint-coupled terms of step 2: Γ1 (eq. (22)) and τ² = |h3 w3|² (eq. (24)).
-    Gamma1 = solve_spd_k(M, -matvec_k(C, dq) - G - c.K * q + d_hat)
+    Gamma1 = solve_spd_k(M, rhs)
     tau2 = 0.0
     for i in range(n):
         tau = h[2, i] * w[2, i]
@@ -194,10 +217,14 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         A2[i] = (-(k[1, i] + r[1, i] * Phi2 + l[1, i] * Psi2
                    + (mu1 * mu1) * (w[0, i] * w[0, i]) * (h[1, i] * h[1, i]))
                  * zeta[1, i] / mu2 - beta * mu2 * zeta[1, i] * tau2)
-    alpha[1] = matvec_k(M, A2) / c.K  # eq. (24), K diagonal
     u = np.empty(n)
+    y = np.empty((3, n))
     for i in range(n):
         mu3, mu4 = mu[2, i], mu[3, i]
+        MA2 = M[i, 0] * A2[0]
+        for j in range(1, n):
+            MA2 = MA2 + M[i, j] * A2[j]
+        alpha[1, i] = MA2 / c.K[i]  # eq. (24), K diagonal
         a[1, i] = alpha[1, i] / h[2, i]
         dgamma[1, i] = filter_rate(a[1, i], gamma[1, i], beta, om[1, i])  # eq. (9), j = 3
         # Step 3, eqs. (29)-(31).
@@ -214,11 +241,13 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
                 + (mu3 * mu3) * (w[2, i] * w[2, i]) * (h[3, i] * h[3, i]))
               * zeta[3, i] / mu4)
         u[i] = c.J[i] * A4
+        for j in range(3):
+            y[j, i] = gamma[j, i] - a[j, i]  # eq. (11)
 
     gamma_next = filter_advance(a, gamma, beta, om, dt)
     r_obs = observer_input_k(c, obs_kind, obs_gain, x, M, C, G)
     z_next = advance_k(z, r_obs, decay, obs_gain)
-    return u, gamma_next, z_next, s, w, zeta, alpha, dgamma, gamma - a, d_hat
+    return u, gamma_next, z_next, s, w, zeta, alpha, dgamma, y, d_hat
 
 
 def paper_law(
