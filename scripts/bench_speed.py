@@ -16,10 +16,16 @@ Every variant runs in this one process, interleaved, `--reps` times; the medians
   compiled run without recording.
 * recording_ratio: the compiled paper run with full recording over the same run without any
   (target <= 1.25).
+* sweep_ratio: `mujoco.rollout` with 2 threads stepping the 256 sampled models of the sweep
+  open loop (zero ctrl) for the whole duration, over `fjmj sweep` of the same 256 variants
+  (``--sample`` over K and J, each run's seed from its child; compiled, no recording,
+  ``--jobs 2``, outputs written), median of ``--sweep-reps`` (target >= 0.5). The sweep's
+  wall time includes its worker processes' start-up; ``--sweep-runs 0`` skips it.
 
 Compile time is excluded: one untimed run of each variant comes first. Usage:
 
-    .venv/bin/python scripts/bench_speed.py [--reps 5] [--duration 20] [--json]
+    .venv/bin/python scripts/bench_speed.py [--reps 5] [--duration 20] [--sweep-runs 256]
+        [--sweep-reps 3] [--json]
 """
 
 from __future__ import annotations
@@ -42,7 +48,10 @@ from fjmj.recording.session import record_scenario
 from fjmj.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-TARGETS = {"single_run_ratio": (">=", 0.5), "recording_ratio": ("<=", 1.25)}
+TARGETS = {"single_run_ratio": (">=", 0.5), "recording_ratio": ("<=", 1.25),
+           "sweep_ratio": (">=", 0.5)}
+#: The sweep of the sweep target: K and J of each joint scaled by a factor in [0.8, 1.2].
+SWEEP_SAMPLES = ("robot.stiffness=scale(0.8,1.2)", "robot.rotor_inertia=scale(0.8,1.2)")
 
 
 def bare_loop(xml: str, steps: int) -> float:
@@ -57,10 +66,46 @@ def bare_loop(xml: str, steps: int) -> float:
     return time.perf_counter() - start
 
 
+def rollout_time(xmls: list[str], steps: int, threads: int = 2, batch: int = 32) -> float:
+    """Wall time of `mujoco.rollout` stepping every model of `xmls` `steps` steps from rest
+    with zero ctrl, `threads` MjData (threads), `batch` rollouts per call (the state buffer
+    of a call is batch × steps × nstate floats), s."""
+    from mujoco import rollout
+
+    models = [mujoco.MjModel.from_xml_string(x) for x in xmls]
+    datas = [mujoco.MjData(models[0]) for _ in range(threads)]
+    size = mujoco.mj_stateSize(models[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    state0 = np.empty(size)
+    mujoco.mj_getState(models[0], datas[0], state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    buffer = np.empty((batch, steps, size))
+    start = time.perf_counter()
+    for i in range(0, len(models), batch):
+        chunk = models[i:i + batch]
+        rollout.rollout(chunk, datas, np.tile(state0, (len(chunk), 1)),
+                        np.zeros((len(chunk), steps, models[0].nu)), nstep=steps,
+                        state=buffer[:len(chunk)])
+    return time.perf_counter() - start
+
+
+def sweep_variants(path: Path, runs: int, duration: float):
+    """The sweep spec and the MJCF of each of its variants."""
+    from fjmj.sweep import make_spec
+    from fjmj.sweep.executors import load
+    from fjmj.sweep.spec import plan
+
+    spec = make_spec(str(path), sample=list(SWEEP_SAMPLES), runs=runs,
+                     sets=[f"run.duration={duration}"])
+    jobs = plan(spec, path.read_text(), None)
+    return spec, [load(job).mjcf_xml() for job in jobs]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--duration", type=float, default=20.0, help="s simulated per run")
+    parser.add_argument("--sweep-runs", type=int, default=256,
+                        help="variants of the sweep target (0: skip it)")
+    parser.add_argument("--sweep-reps", type=int, default=3)
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args()
     overrides = [f"run.duration={args.duration}"]
@@ -116,12 +161,34 @@ def main() -> int:
                 print(f"rep {rep + 1}/{args.reps}: " + ", ".join(
                     f"{k} {v[-1]:.3f} s" for k, v in times.items()), file=sys.stderr, flush=True)
 
+        if args.sweep_runs > 0:
+            from fjmj.sweep import run_sweep
+
+            spec, sweep_xmls = sweep_variants(ROOT / "scenarios" / "paper_2link.toml",
+                                              args.sweep_runs, args.duration)
+            sweep_steps = steps[paper.name]
+            for rep in range(args.sweep_reps):
+                times.setdefault("rollout_2_threads", []).append(
+                    rollout_time(sweep_xmls, sweep_steps))
+                start = time.perf_counter()
+                done = run_sweep(spec, out=Path(tmp) / "sweep", jobs=2, plots=True)
+                times.setdefault("sweep_jobs_2", []).append(time.perf_counter() - start)
+                status["sweep_jobs_2"] = (f"{len(done.rows)} runs, "
+                                          f"{done.steps} steps simulated")
+                if not args.json:
+                    print(f"sweep rep {rep + 1}/{args.sweep_reps}: rollout "
+                          f"{times['rollout_2_threads'][-1]:.2f} s, sweep "
+                          f"{times['sweep_jobs_2'][-1]:.2f} s", file=sys.stderr, flush=True)
+
     med = {k: statistics.median(v) for k, v in times.items()}
     # µs per step actually run: the bare loops over their whole grid; each closed loop over
     # the steps it ran (its total time for the paper runs, which complete; the loop time for
     # n7, whose run can stop early).
     per_step = {k: 1e6 * v / steps[arm7.name if "n7" in k else paper.name]
                 for k, v in med.items()}
+    for k in ("rollout_2_threads", "sweep_jobs_2"):  # per step of one run, both threads
+        if k in med:
+            per_step[k] = 1e6 * med[k] / (steps[paper.name] * args.sweep_runs)
     for k in ("n7_compiled_recorded", "n7_compiled_plain"):
         per_step[k] = statistics.median(loop_us[k])
     out = {
@@ -136,12 +203,14 @@ def main() -> int:
         "n7_ratio": per_step["bare_n7"] / per_step["n7_compiled_recorded"],
         "n7_plain_ratio": per_step["bare_n7"] / per_step["n7_compiled_plain"],
         "recording_ratio": med["compiled_recorded"] / med["compiled_plain"],
+        "sweep_ratio": (med["rollout_2_threads"] / med["sweep_jobs_2"]
+                        if "sweep_jobs_2" in med else None),
         "status": status,
         "device": f"{os.cpu_count()} CPUs, mujoco {mujoco.__version__}",
     }
     out["targets"] = {k: {"rule": f"{op} {v}",
                           "met": bool(out[k] >= v if op == ">=" else out[k] <= v)}
-                      for k, (op, v) in TARGETS.items()}
+                      for k, (op, v) in TARGETS.items() if out[k] is not None}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -151,7 +220,9 @@ def main() -> int:
                   f"{status.get(k, 'bare mj_step loop')}")
         print("(n7_*: µs/step is the run's loop time over the steps it ran)")
         for k in ("single_run_ratio", "numpy_ratio", "n7_ratio", "n7_plain_ratio",
-                  "recording_ratio"):
+                  "recording_ratio", "sweep_ratio"):
+            if out[k] is None:
+                continue
             rule = out["targets"].get(k)
             verdict = f"  (target {rule['rule']}: {'met' if rule['met'] else 'NOT met'})" \
                 if rule else ""
