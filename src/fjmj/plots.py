@@ -15,32 +15,6 @@ from fjmj.recording.columns import PAPER_DIAGNOSTICS, diagnostic_series
 from fjmj.runner import RunResult, Status
 
 STATE_LABELS = [("x_{1%d}", "rad"), ("x_{2%d}", "rad/s"), ("x_{3%d}", "rad"), ("x_{4%d}", "rad/s")]
-RUN_DPI = 90  # the run figures' resolution
-
-
-def _envelope(t: np.ndarray, y: np.ndarray, buckets: int) -> tuple[np.ndarray, np.ndarray]:
-    """(t, y) of a line as drawn: itself if at most 2 × `buckets` samples, else (first t, min)
-    and (last t, max) of each of `buckets` runs of consecutive samples (NaN stays NaN).
-
-    With at least one run per pixel column, the envelope covers the pixels the full line
-    covers (every peak kept) and draws in a fraction of the time.
-    """
-    count = len(t)
-    if count <= 2 * buckets:
-        return t, y
-    starts = (np.arange(buckets) * count) // buckets
-    ends = np.append(starts[1:], count) - 1
-    te = np.empty(2 * buckets)
-    ye = np.empty(2 * buckets)
-    te[0::2], te[1::2] = t[starts], t[ends]
-    ye[0::2], ye[1::2] = np.minimum.reduceat(y, starts), np.maximum.reduceat(y, starts)
-    return te, ye
-
-
-def _line(ax, t: np.ndarray, y: np.ndarray, *args, **kwargs):
-    """ax.plot of one series through `_envelope`, a run per pixel of the figure's width."""
-    buckets = int(np.ceil(ax.figure.get_figwidth() * RUN_DPI))
-    return ax.plot(*_envelope(np.asarray(t), np.asarray(y), buckets), *args, **kwargs)
 
 
 def _finish(fig, axes, title: str):
@@ -63,14 +37,14 @@ def _state_figure(result: RunResult, rows: tuple[int, int], title: str):
             ax = axes[r, i]
             label, unit = STATE_LABELS[j]
             name = "$" + label % (i + 1) + "$"
-            _line(ax, t, x[:, j * n + i], label=name, lw=1.2)
+            ax.plot(t, x[:, j * n + i], label=name, lw=1.2)
             lower, upper = -result["lower"][:, j, i], result["upper"][:, j, i]
             if j == 0:
                 xd = result["ref"][:, 0, i]
-                _line(ax, t, xd, "k--", lw=1, label=f"$x_{{d{i + 1}}}$")
+                ax.plot(t, xd, "k--", lw=1, label=f"$x_{{d{i + 1}}}$")
                 lower, upper = xd + lower, xd + upper
-            _line(ax, t, lower, "r:", lw=1, label="bounds")
-            _line(ax, t, upper, "r:", lw=1)
+            ax.plot(t, lower, "r:", lw=1, label="bounds")
+            ax.plot(t, upper, "r:", lw=1)
             ax.set_ylabel(f"{name} [{unit}]")
     return _finish(fig, axes, title)
 
@@ -84,7 +58,7 @@ def _series_figure(result: RunResult, key: str, symbol: str, steps: list[int], t
     for r, j in enumerate(steps):
         ax = axes[r, 0]
         for i in range(n):
-            _line(ax, t, data[:, r, i], lw=1.1, label=f"${symbol}_{{{j},{i + 1}}}$")
+            ax.plot(t, data[:, r, i], lw=1.1, label=f"${symbol}_{{{j},{i + 1}}}$")
         ax.set_ylabel(f"${symbol}_{{{j}}}$")
     return _finish(fig, axes, title)
 
@@ -95,11 +69,11 @@ def _disturbance_figure(result: RunResult, title: str, extra: dict[str, RunResul
     fig, axes = plt.subplots(n, 1, figsize=(9, 2.6 * n), sharex=True, squeeze=False)
     for i in range(n):
         ax = axes[i, 0]
-        _line(ax, t, d[:, i], "k", lw=1.5, label=f"$d_{i + 1}$")
+        ax.plot(t, d[:, i], "k", lw=1.5, label=f"$d_{i + 1}$")
         if "diag/d_hat" in result.arrays:
-            _line(ax, t, result["diag/d_hat"][:, i], lw=1.1, label=f"$\\hat d_{i + 1}$")
+            ax.plot(t, result["diag/d_hat"][:, i], lw=1.1, label=f"$\\hat d_{i + 1}$")
         for name, other in (extra or {}).items():
-            _line(ax, other["t"], other["diag/d_hat"][:, i], lw=1.0, ls="--",
+            ax.plot(other["t"], other["diag/d_hat"][:, i], lw=1.0, ls="--",
                     label=f"$\\hat d_{i + 1}$ ({name})")
         ax.set_ylabel("N·m")
     return _finish(fig, axes, title)
@@ -109,7 +83,7 @@ def _input_figure(result: RunResult, title: str):
     t, u = result["t"], result["u"]
     fig, ax = plt.subplots(figsize=(9, 3.2))
     for i in range(u.shape[1]):
-        _line(ax, t, u[:, i], lw=1.1, label=f"$u_{i + 1}$")
+        ax.plot(t, u[:, i], lw=1.1, label=f"$u_{i + 1}$")
     ax.set_ylabel("N·m")
     return _finish(fig, ax, title)
 
@@ -120,12 +94,12 @@ def _tracking_figure(result: RunResult, title: str):
     z1 = result["x"][:, :n] - result["ref"][:, 0, :]
     fig, axes = plt.subplots(5, 1, figsize=(9, 10), sharex=True, squeeze=False)
     for i in range(n):
-        _line(axes[0, 0], t, z1[:, i], lw=1.1, label=f"$z_{{1,{i + 1}}}$")
+        axes[0, 0].plot(t, z1[:, i], lw=1.1, label=f"$z_{{1,{i + 1}}}$")
     axes[0, 0].set_ylabel("z1 [rad]")
     for j, (_, unit) in enumerate(STATE_LABELS):
         ax = axes[j + 1, 0]
         for i in range(n):
-            _line(ax, t, result["margin"][:, j, i], lw=1.1, label=f"joint {i + 1}")
+            ax.plot(t, result["margin"][:, j, i], lw=1.1, label=f"joint {i + 1}")
         ax.set_ylabel(f"margin {'z1' if j == 0 else f'x{j + 1}'} [{unit}]")
     return _finish(fig, axes, title)
 
@@ -138,7 +112,7 @@ def _diagnostics_figure(result: RunResult, title: str):
     for r, key in enumerate(keys):
         ax = axes[r, 0]
         for label, series in diagnostic_series(result[key]).items():
-            _line(ax, result["t"], series, lw=1.0, label=label)
+            ax.plot(result["t"], series, lw=1.0, label=label)
         ax.set_ylabel(key.removeprefix("diag/"))
     return _finish(fig, axes, title)
 
@@ -193,7 +167,7 @@ def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
     paths = []
     for name, fig in sorted(figs.items()):
         path = out / name
-        fig.savefig(path, dpi=RUN_DPI)
+        fig.savefig(path, dpi=90)
         plt.close(fig)
         paths.append(path)
     return paths
