@@ -167,6 +167,8 @@ def main() -> int:
             spec, sweep_xmls = sweep_variants(ROOT / "scenarios" / "paper_2link.toml",
                                               args.sweep_runs, args.duration)
             sweep_steps = steps[paper.name]
+            status["rollout_2_threads"] = (f"mujoco.rollout, 2 threads, {len(sweep_xmls)} "
+                                           "models, open loop")
             for rep in range(args.sweep_reps):
                 times.setdefault("rollout_2_threads", []).append(
                     rollout_time(sweep_xmls, sweep_steps))
