@@ -3,6 +3,7 @@ the benchmark's comparisons (tracking error of every controller, status × error
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -136,43 +137,90 @@ def plot_recording(path: str | Path, outdir: str | Path | None = None, *,
 
 
 def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
-             compare_observers: dict[str, RunResult] | None = None) -> list[Path]:
+             compare_observers: dict[str, RunResult] | None = None,
+             workers: int | None = None) -> list[Path]:
     """Write fig2_states_x1_x2.png ... fig7_inputs.png into outdir; returns the paths.
 
     Figures: 2) x1, x2 with bounds; 3) x3, x4 with bounds; 4) virtual controls α1..α3;
     5) filter states γ2..γ4; 6) d̂ against d (optionally other observers' d̂); 7) u; and for
     any controller tracking_margins.png (z1 and every margin). A controller without the
     paper's diagnostics gets diagnostics.png (one panel each) instead of Figs. 4 and 5.
+
+    Drawing is mostly matplotlib's text layout, one core per figure: with `workers` = 2
+    (the default where a process can be forked and there are two cores) a forked process
+    draws every other figure while this one draws the rest; a figure it did not write is drawn
+    here. Each PNG is written to a temporary name and renamed into place; the bytes do not
+    depend on which process drew them.
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     prefix = f"{title}: " if title else ""
     figs = {
-        "fig2_states_x1_x2.png": _state_figure(result, (0, 1), prefix + "link states (Fig. 2)"),
-        "fig3_states_x3_x4.png": _state_figure(result, (2, 3), prefix + "rotor states (Fig. 3)"),
-        "fig6_disturbance.png": _disturbance_figure(result, prefix + "d̂ and d (Fig. 6)",
-                                                    compare_observers),
-        "fig7_inputs.png": _input_figure(result, prefix + "control input u (Fig. 7)"),
+        "fig2_states_x1_x2.png": lambda: _state_figure(result, (0, 1),
+                                                       prefix + "link states (Fig. 2)"),
+        "fig3_states_x3_x4.png": lambda: _state_figure(result, (2, 3),
+                                                       prefix + "rotor states (Fig. 3)"),
+        "fig6_disturbance.png": lambda: _disturbance_figure(result, prefix + "d̂ and d (Fig. 6)",
+                                                            compare_observers),
+        "fig7_inputs.png": lambda: _input_figure(result, prefix + "control input u (Fig. 7)"),
+        "tracking_margins.png": lambda: _tracking_figure(result,
+                                                         prefix + "tracking error and margins"),
     }
-    figs["tracking_margins.png"] = _tracking_figure(result, prefix + "tracking error and margins")
     paper = all(key in result.arrays for key in PAPER_DIAGNOSTICS)
     if not paper and any(k.startswith("diag/") for k in result.arrays):
-        figs["diagnostics.png"] = _diagnostics_figure(result, prefix + "controller diagnostics")
+        figs["diagnostics.png"] = lambda: _diagnostics_figure(result,
+                                                              prefix + "controller diagnostics")
     if paper:
-        figs["fig4_virtual_controls.png"] = _series_figure(
+        figs["fig4_virtual_controls.png"] = lambda: _series_figure(
             result, "diag/alpha", "\\alpha", [1, 2, 3], prefix + "virtual controls (Fig. 4)")
-        figs["fig5_filters.png"] = _series_figure(
+        figs["fig5_filters.png"] = lambda: _series_figure(
             result, "diag/gamma", "\\gamma", [2, 3, 4],
             prefix + "first-order filter states (Fig. 5)")
-    paths = []
-    for name, fig in sorted(figs.items()):
-        path = out / name
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        paths.append(path)
+    names = sorted(figs)
+    paths = [out / name for name in names]
+    for path in paths:
+        path.unlink(missing_ok=True)
+    child = _fork_drawing(figs, names[1::2], out, workers)
+    mine = names if child is None else names[0::2]
+    for name in mine:
+        _save(figs[name](), out / name)
+    if child is not None:
+        child.join()
+        for name in names[1::2]:
+            if not (out / name).exists():  # the child failed: draw it here
+                _save(figs[name](), out / name)
     return paths
 
 
+def _save(fig, path: Path) -> None:
+    """Write `fig` as a PNG at `path` atomically (a temporary name, then a rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        fig.savefig(tmp, dpi=90, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+
+
+def _draw_all(figs: dict, names: list[str], out: Path) -> None:
+    for name in names:
+        _save(figs[name](), out / name)
+
+
+def _fork_drawing(figs: dict, names: list[str], out: Path, workers: int | None):
+    """A started forked process drawing `names`, or None (one worker, or no fork here)."""
+    import multiprocessing as mp
+
+    if workers is None:
+        workers = 2 if (os.cpu_count() or 1) >= 2 else 1
+    if workers < 2 or not names or "fork" not in mp.get_all_start_methods() \
+            or mp.current_process().daemon:
+        return None
+    child = mp.get_context("fork").Process(target=_draw_all, args=(figs, names, out),
+                                           name="fjmj-figures", daemon=True)
+    child.start()
+    return child
 
 
 def plot_comparison(series: dict[str, tuple[np.ndarray, np.ndarray, str]], path: str | Path, *,

@@ -1,0 +1,28 @@
+"""Run figures: the same PNG bytes whichever process draws them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from fjmj import plots
+from fjmj.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("controller", ["paper", "pd_gravity"])
+def test_figures_drawn_in_two_processes_equal_one(tmp_path, controller):
+    table = None if controller == "paper" else {"kind": controller}
+    scen = load_scenario(str(ROOT / "scenarios" / "paper_2link.toml"), controller=table,
+                         overrides=["run.duration=0.3"])
+    result = scen.simulate(engine="numpy")
+    one = plots.plot_run(result, tmp_path / "one", title=scen.name, workers=1)
+    two = plots.plot_run(result, tmp_path / "two", title=scen.name, workers=2)
+    assert [p.name for p in one] == [p.name for p in two]
+    expected = 7 if controller == "paper" else 6  # Figs. 4-5 or diagnostics.png
+    assert len(one) == expected
+    for a, b in zip(one, two, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert not list((tmp_path / "two").glob(".*.tmp"))  # no temporary file left
