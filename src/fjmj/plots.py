@@ -117,22 +117,35 @@ def _diagnostics_figure(result: RunResult, title: str):
     return _finish(fig, axes, title)
 
 
-def plot_recording(path: str | Path, outdir: str | Path | None = None, *,
+def plot_recording(source, outdir: str | Path | None = None, *,
                    title: str | None = None,
-                   compare_observers: dict[str, RunResult] | None = None) -> list[Path]:
-    """The figure set of a recorded run (a run folder or an MCAP, finished or partial).
+                   compare_observers: dict[str, RunResult] | None = None,
+                   allow_damaged: bool = False) -> list[Path]:
+    """The figure set of a recorded run: `source` is a run folder or an MCAP (finished or
+    partial), or a `fjmj.recording.Recording` already loaded.
 
     Writes into `outdir` (default: ``figures/`` beside the MCAP); returns the paths. This is
     `fjmj plot`; the paper reproduction draws its figures through it too.
+
+    Raises:
+        fjmj.recording.mcap_reader.RecordingError: no such file, not an fjmj recording, or a
+            damaged one (unless `allow_damaged`: then the lost steps are gaps).
+        UserError: `outdir` is not a folder or cannot be written.
     """
-    from fjmj.recording import load
+    from fjmj.errors import UserError
+    from fjmj.recording import Recording, load
     from fjmj.recording.viewer import find_mcap
 
-    mcap = find_mcap(path)
-    rec = load(mcap)
-    out = Path(outdir) if outdir is not None else mcap.parent / "figures"
-    return plot_run(rec.result, out, title=rec.name if title is None else title,
-                    compare_observers=compare_observers)
+    rec = source if isinstance(source, Recording) else load(find_mcap(source),
+                                                            allow_damaged=allow_damaged)
+    out = Path(outdir) if outdir is not None else rec.path.parent / "figures"
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: not a folder (the figures go into a folder)")
+    try:
+        return plot_run(rec.result, out, title=rec.name if title is None else title,
+                        compare_observers=compare_observers)
+    except OSError as exc:
+        raise UserError(f"{out}: cannot write the figures: {exc.strerror}") from None
 
 
 def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
