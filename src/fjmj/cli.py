@@ -191,36 +191,62 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _warn(verb: str, note: str) -> None:
+    """One warning line on stderr (nothing for an empty note)."""
+    if note:
+        print(f"fjmj {verb}: warning: {note}", file=sys.stderr)
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     """Show a recorded run in Rerun (building run.rrd from run.mcap if needed)."""
-    import shutil
+    import shlex
+    import signal
 
-    from fjmj.recording.viewer import ensure_rrd, spawn_viewer, viewer_command, web_url
+    from fjmj.recording import viewer
 
-    rrd = ensure_rrd(args.path)
+    rrd, note = viewer.ensure_rrd(args.path, allow_damaged=args.allow_damaged)
+    _warn("view", note)
     if args.save:
-        target = Path(args.save)
-        if target.resolve() != rrd.resolve():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(rrd, target)
-        print(f"wrote {target}")
+        print(f"wrote {viewer.save_rrd(rrd, args.save)}")
         return 0
     if args.web:
-        print(f"serving {rrd} on Rerun's web viewer: {web_url(args.port)}", flush=True)
+        port, port_note = viewer.choose_port(args.port, viewer.WEB_PORT, flag="--port")
+        grpc, grpc_note = viewer.choose_port(args.grpc_port, viewer.GRPC_PORT,
+                                             flag="--grpc-port", taken=(port,))
+        for line in (port_note, grpc_note):
+            _warn("view", line)
+        cmd = viewer.viewer_command(rrd, web=True, port=port, grpc_port=grpc)
+        ready = (port, grpc)
+
+        def announce() -> None:
+            print(f"serving {rrd} on Rerun's web viewer: {viewer.web_url(port, grpc)}",
+                  flush=True)
     else:
+        cmd, ready, announce = viewer.viewer_command(rrd), (), None
         print(f"opening {rrd} in the Rerun viewer", flush=True)
-    code = spawn_viewer(rrd, web=args.web, port=args.port)
+    try:
+        code = viewer.spawn_viewer(cmd, ready_ports=ready, on_ready=announce)
+    except viewer.ViewerStopped as exc:
+        print(f"fjmj view: stopped by {signal.Signals(exc.signum).name}; the Rerun viewer is "
+              "closed", file=sys.stderr)
+        return 128 + exc.signum
     if code != 0:
-        raise UserError(f"the viewer exited with code {code} ({' '.join(viewer_command(rrd))}); "
-                        "without a display, use --web or --save FILE.rrd")
+        advice = "its messages are above" if args.web else \
+            "without a display, use --web or --save FILE.rrd"
+        raise UserError(f"the Rerun viewer exited with code {code} ({shlex.join(cmd)}); "
+                        f"{advice}")
     return 0
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
     """Write the figure set (Figs. 2-7) of a recorded run."""
     from fjmj import plots
+    from fjmj.recording import load
+    from fjmj.recording.viewer import find_mcap
 
-    paths = plots.plot_recording(args.path, args.out)
+    rec = load(find_mcap(args.path), allow_damaged=args.allow_damaged)
+    _warn("plot", rec.damage_note)
+    paths = plots.plot_recording(rec, args.out)
     print(f"wrote {len(paths)} figures in {paths[0].parent if paths else args.out}")
     return 0
 
@@ -323,18 +349,29 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_arguments(p)
     p.set_defaults(func=sweep.cmd_sweep)
 
+    from fjmj.recording import viewer
+
+    damaged_help = ("read an MCAP that fails its CRC checks by skipping the damaged chunks "
+                    "(their steps are NaN; a warning says which)")
     p = sub.add_parser("view", help="show a recorded run in Rerun")
     p.add_argument("path", help="run folder, run.mcap or run.rrd")
     p.add_argument("--save", default=None, metavar="FILE.rrd",
                    help="write the Rerun recording to FILE.rrd instead of opening a viewer")
     p.add_argument("--web", action="store_true",
                    help="serve Rerun's web viewer on 127.0.0.1 and print its URL")
-    p.add_argument("--port", type=int, default=9090, help="web viewer port (with --web)")
+    p.add_argument("--port", type=int, default=None,
+                   help=f"web viewer (HTTP) port, with --web (default {viewer.WEB_PORT}; a free "
+                        "port if that one is in use)")
+    p.add_argument("--grpc-port", type=int, default=None,
+                   help=f"port of the gRPC server the web viewer reads from, with --web "
+                        f"(default {viewer.GRPC_PORT}; a free port if that one is in use)")
+    p.add_argument("--allow-damaged", action="store_true", help=damaged_help)
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("plot", help="write the figure set (Figs. 2-7) of a recorded run")
     p.add_argument("path", help="run folder or .mcap")
     p.add_argument("--out", default=None, help="folder for the PNGs (default: figures/ beside)")
+    p.add_argument("--allow-damaged", action="store_true", help=damaged_help)
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("recover", help="restore a killed run's partial MCAP")
