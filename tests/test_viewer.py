@@ -176,11 +176,13 @@ def tiny_rrd(tmp_path_factory):
     return path
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, pytest.param(
+    signal.SIGKILL, marks=pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                             reason="PR_SET_PDEATHSIG is Linux's"))])
 def test_a_signal_to_view_web_stops_both_servers(tiny_rrd, sig):
     """Both default ports taken (here: two test ports standing in for 9090 and 9876): fjmj
-    says so, serves on free ones, prints the URL of those (it answers), and after SIGTERM or
-    SIGINT to fjmj alone nothing listens on either port within 5 s."""
+    says so, serves on free ones, prints the URL of those (it answers), and after SIGTERM,
+    SIGINT or even SIGKILL to fjmj alone nothing listens on either port within 5 s."""
     web_sock, web_default = _listener()
     grpc_sock, grpc_default = _listener()
     code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
@@ -210,15 +212,15 @@ def test_a_signal_to_view_web_stops_both_servers(tiny_rrd, sig):
                 proc.kill()
                 proc.wait()
             _kill_viewers_of(tiny_rrd)  # only if the test failed: a viewer left running
-    assert proc.returncode == 128 + sig
+    assert proc.returncode == (-sig if sig == signal.SIGKILL else 128 + sig)
     deadline = time.monotonic() + 5
     while _answers(port) or _answers(grpc):
         assert time.monotonic() < deadline, "a Rerun server still listens"
         time.sleep(0.1)
     lines = [ln for ln in err.splitlines() if ln.startswith("fjmj view")]
-    stop = ("fjmj view: stopped by SIGTERM; the Rerun viewer is closed" if sig == signal.SIGTERM
-            else "fjmj view: interrupted")
+    stop = {signal.SIGTERM: ["fjmj view: stopped by SIGTERM; the Rerun viewer is closed"],
+            signal.SIGINT: ["fjmj view: interrupted"], signal.SIGKILL: []}[sig]
     assert lines == [f"fjmj view: warning: port {web_default} is in use; serving on {port} "
                      "(--port sets it)",
                      f"fjmj view: warning: port {grpc_default} is in use; serving on {grpc} "
-                     "(--grpc-port sets it)", stop]
+                     "(--grpc-port sets it)", *stop]

@@ -2,12 +2,15 @@
 
 The viewer runs in its own process group on ports chosen here (Rerun's defaults, or free ones
 when those are taken); when `fjmj view` ends, by the viewer closing, Ctrl-C, SIGTERM or SIGHUP,
-the whole group is ended, so no Rerun server is left holding a port.
+the whole group is ended, so no Rerun server is left holding a port. On Linux the server also
+gets SIGTERM when fjmj dies by SIGKILL, which fjmj itself cannot handle.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import importlib.util
 import json
 import os
 import shlex
@@ -123,7 +126,14 @@ def save_rrd(rrd: Path, target: str | Path) -> Path:
 
 
 def rerun_executable() -> str:
-    """The ``rerun`` viewer installed with rerun-sdk (next to this Python), or on PATH."""
+    """The ``rerun`` viewer installed with rerun-sdk: its binary (in the rerun_cli package,
+    so that no Python wrapper stands between fjmj and the server), else the ``rerun`` next to
+    this Python or on PATH."""
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        binary = Path(spec.origin).with_name("rerun")
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return str(binary)
     local = Path(sys.executable).with_name("rerun")
     if local.exists():
         return str(local)
@@ -249,6 +259,25 @@ def stop_group(proc: subprocess.Popen, *, grace: float = 3.0) -> None:
     proc.wait()
 
 
+def _die_with_fjmj():
+    """A preexec function (Linux): the child gets SIGTERM when fjmj dies, even by SIGKILL,
+    which no handler sees; None elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # fjmj died before that took effect
+            os._exit(1)
+
+    return preexec
+
+
 def _listening(port: int) -> bool:
     with socket.socket() as sock:
         sock.settimeout(0.5)
@@ -276,7 +305,8 @@ def spawn_viewer(cmd: list[str], *, ready_ports: tuple[int, ...] = (),
             signal.signal(sig, _raise_stopped)
     try:
         try:
-            proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+            proc = subprocess.Popen(cmd, env=env, start_new_session=True,
+                                    preexec_fn=_die_with_fjmj())
         except OSError as exc:
             raise UserError(f"cannot start the Rerun viewer ({shlex.join(cmd)}): "
                             f"{exc.strerror}") from None
