@@ -48,7 +48,8 @@ class ReferenceRecorder:
         self.offsets = foxglove.frame_offsets(params).tolist()
         self._blocks = 0  # block messages written
         self._file = open(self.path, "wb")
-        self.writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self.writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+                             enable_data_crcs=True)
         self.writer.start(profile="", library="fjmj")
         for name, data in metadata.items():
             self.writer.add_metadata(name, data)

@@ -387,3 +387,14 @@ def test_plot_out_onto_a_file_is_a_one_line_error(run, tmp_path, capsys):
     assert capsys.readouterr().err.splitlines() == [
         f"fjmj plot: error: {src}: not a folder (the figures go into a folder)",
         f"fjmj plot: error: {src / 'figs'}: cannot write the figures: Not a directory"]
+
+
+def test_an_edited_scenario_text_fails_the_data_crc(run, tmp_path):
+    """Metadata records carry no CRC of their own; the data-section CRC that fjmj's writer
+    fills covers them: one changed digit of the recorded scenario is damage."""
+    data = run[0]
+    at = data.index(b"amplitude = 0.5") + len("amplitude = 0.")
+    bad = data[:at] + b"7" + data[at + 1:]
+    with pytest.raises(RecordingError, match=r"damaged data section at bytes 0-\d+ "
+                                             r"\(CRC mismatch\)"):
+        load(_write(tmp_path, bad))

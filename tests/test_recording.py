@@ -387,7 +387,8 @@ def test_chunked_writer_equals_mcap_writer_call_for_call(tmp_path):
     times = np.sort(rng.integers(0, 10**9, size=200))
     with open(tmp_path / "a.mcap", "wb") as fa, open(tmp_path / "b.mcap", "wb") as fb:
         ours = ChunkedWriter(fa, chunk_size=2000)
-        theirs = Writer(fb, chunk_size=2000, compression=CompressionType.ZSTD)
+        theirs = Writer(fb, chunk_size=2000, compression=CompressionType.ZSTD,
+                        enable_data_crcs=True)
         ours.start(profile="p", library="fjmj")
         theirs.start(profile="p", library="fjmj")
         for w in (ours, theirs):
@@ -417,8 +418,8 @@ def test_chunked_writer_equals_mcap_writer_call_for_call(tmp_path):
 
 def _records(path: Path) -> list:
     """Every record of an MCAP with its fields, less the run's wall time (and the lengths and
-    offsets after it, which its number of digits moves)."""
-    from mcap.records import Footer, Metadata, MetadataIndex, SummaryOffset
+    offsets after it, which its number of digits moves, and the data CRC, which covers it)."""
+    from mcap.records import DataEnd, Footer, Metadata, MetadataIndex, SummaryOffset
     from mcap.stream_reader import StreamReader
 
     out = []
@@ -432,6 +433,8 @@ def _records(path: Path) -> list:
                 record = (record.group_opcode, record.group_length)
             elif isinstance(record, Footer):
                 continue
+            elif isinstance(record, DataEnd):
+                record = "data end"
             out.append(record)
     return out
 

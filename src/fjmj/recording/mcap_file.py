@@ -68,6 +68,7 @@ class ChunkedWriter:
         self._chunks = 0
         self._metadata = 0
         self._position = 0  # bytes written to the stream
+        self._data_crc = 0  # CRC-32 of every byte written before the data end (mcap's data CRC)
         self._reset_chunk()
 
     def _reset_chunk(self) -> None:
@@ -80,6 +81,7 @@ class ChunkedWriter:
     def _write(self, data: bytes) -> None:
         self._stream.write(data)
         self._position += len(data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
 
     def start(self, *, profile: str, library: str) -> None:
         """The magic bytes and the header record."""
@@ -231,7 +233,7 @@ class ChunkedWriter:
         """Close the open chunk and write the data end, the summary and the footer (the
         stream stays open)."""
         self._finish_chunk()
-        self._write(_record_bytes(DataEnd(0)))
+        self._write(_record_bytes(DataEnd(self._data_crc)))
         summary_start = self._position
         builder = RecordBuilder()
         groups = []
