@@ -160,22 +160,14 @@ def run_closed_loop(
     """
     if engine not in (None, *ENGINES):
         raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
-    n = plant.n
-    substeps = round(control_period / plant.dt)
-    if substeps < 1 or abs(substeps * plant.dt - control_period) > 1e-9 * control_period:
-        raise ValueError(f"run.control_period: {control_period} s is not a whole multiple of "
-                         f"the timestep {plant.dt} s")
-    steps = round(duration / control_period)
+    ctx, diag_flat = prepare(plant, controller, reference=reference, constraints=constraints,
+                             disturbance=disturbance, x0=x0, duration=duration,
+                             control_period=control_period, sensors=sensors,
+                             tip_force_parts=tip_force_parts,
+                             measurement_delay=measurement_delay)
+    arrays, n, steps, noise, sensors = ctx.arrays, ctx.n, ctx.steps, ctx.noise, ctx.sensors
+    substeps = ctx.substeps
     block = block_steps or max(1, round(1.0 / control_period))
-    sensors = sensors or SensorModel(n=n)
-    noise = sensors.noise_samples(steps)
-    shapes = controller.diagnostic_shapes()
-    arrays, diag_flat = allocate(steps, n, shapes, flat=True)
-    d_signal = fill_time_grid(arrays, steps, control_period, reference=reference,
-                              constraints=constraints, disturbance=disturbance,
-                              tip_force_parts=tip_force_parts)
-
-    plant.reset(x0)
     x = plant.state()
     y = x if sensors.ideal else sensors.measure(x, noise[0])
     controller.reset(0.0, y, reference.derivatives(0.0), constraints.evaluate(0.0))
@@ -183,17 +175,13 @@ def run_closed_loop(
     if engine != "numpy" and (engine == "compiled" or compiled.available()):
         make = getattr(controller, "compiled", None)
         law = make(arrays["t"], control_period) if make is not None else None
-    ctx = _Context(plant=plant, controller=controller, arrays=arrays, n=n, steps=steps,
-                   control_period=control_period, duration=duration, substeps=substeps,
-                   sensors=sensors, noise=noise, d_signal=d_signal, shapes=shapes,
-                   tip=bool(tip_force_parts), delay=measurement_delay)
     if law is not None:
         from fjmj.engine import Loop, check_law
 
         first = (float(arrays["t"][0]), y, arrays["ref"][0],
                  *(arrays[key][0] for key in _BOUND_KEYS[:4])) if steps else None
         check_law(law, steps=steps, n=n, width=diag_flat.shape[1], first=first)
-        rows = (*(arrays[key] for key in _ROW_KEYS), diag_flat, d_signal)
+        rows = (*(arrays[key] for key in _ROW_KEYS), diag_flat, ctx.d_signal)
         loop = Loop(law, plant, substeps, rows=rows, noise=noise, sensors=sensors,
                     delay=measurement_delay, tip=ctx.tip)
         plant_kind = "the analytic plant" if isinstance(plant, AnalyticPlant) else "MuJoCo"
@@ -206,6 +194,48 @@ def run_closed_loop(
 
 _ROW_KEYS = ("t", "x", "y", "ref", "u", "d", "f_tip", "lower", "upper", "d_lower", "d_upper",
              "margin")
+
+
+def prepare(plant, controller, *, reference, constraints, disturbance, x0: np.ndarray,
+            duration: float, control_period: float, sensors: SensorModel | None,
+            tip_force_parts: tuple, measurement_delay: int, extra_rows: int = 0) -> tuple:
+    """Everything before a run's first step: check the period, allocate and fill the grid,
+    draw the noise, reset the plant to x0 (the arguments are those of `run_closed_loop`).
+
+    Args:
+        controller: the run's controller (for its diagnostic shapes), or None: no
+            diagnostics (a policy from outside, `fjmj.envs`).
+        extra_rows: rows past the run's round(duration / control_period) steps to allocate,
+            fill and draw noise for (an environment observes the state at t = duration too);
+            the first rows are the same whatever it is.
+
+    Returns:
+        (ctx, diag_flat): the `_Context` (ctx.steps is the run's step count, without
+        `extra_rows`) and the (rows, D) array the diagnostics are views into.
+
+    Raises:
+        ValueError: a control period that is not a whole number of plant steps.
+    """
+    n = plant.n
+    substeps = round(control_period / plant.dt)
+    if substeps < 1 or abs(substeps * plant.dt - control_period) > 1e-9 * control_period:
+        raise ValueError(f"run.control_period: {control_period} s is not a whole multiple of "
+                         f"the timestep {plant.dt} s")
+    steps = round(duration / control_period)
+    rows = steps + extra_rows
+    sensors = sensors or SensorModel(n=n)
+    noise = sensors.noise_samples(rows)
+    shapes = controller.diagnostic_shapes() if controller is not None else {}
+    arrays, diag_flat = allocate(rows, n, shapes, flat=True)
+    d_signal = fill_time_grid(arrays, rows, control_period, reference=reference,
+                              constraints=constraints, disturbance=disturbance,
+                              tip_force_parts=tip_force_parts)
+    plant.reset(x0)
+    ctx = _Context(plant=plant, controller=controller, arrays=arrays, n=n, steps=steps,
+                   control_period=control_period, duration=duration, substeps=substeps,
+                   sensors=sensors, noise=noise, d_signal=d_signal, shapes=shapes,
+                   tip=bool(tip_force_parts), delay=measurement_delay)
+    return ctx, diag_flat
 
 
 @dataclass(eq=False)
@@ -276,57 +306,96 @@ def _recorded_rows(ctx: _Context) -> int:
 
 def _numpy_chunk(ctx: _Context) -> Chunk:
     """The general path: any controller, step by step in Python."""
-    plant, controller, arrays, n = ctx.plant, ctx.controller, ctx.arrays, ctx.n
-    sensors, noise, ideal, delay = ctx.sensors, ctx.noise, ctx.sensors.ideal, ctx.delay
-    keys = [(key, arrays[f"diag/{key}"]) for key in ctx.shapes]
-    x_all, y_all, ref_all = arrays["x"], arrays["y"], arrays["ref"]
-    d_all, f_all, u_all, margin_all = arrays["d"], arrays["f_tip"], arrays["u"], arrays["margin"]
-    bounds_all = [arrays[key] for key in _BOUND_KEYS]
-    tip = ctx.tip
+    observe, actuate = control_step(ctx)
+    controller, control_period = ctx.controller, ctx.control_period
 
     def chunk(k0: int, k1: int) -> tuple:
         # A law that blows up is reported as "diverged" below, not as numpy warnings.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for k in range(k0, k1):
-                t = k * ctx.control_period
-                x = plant.state()
-                y = x if ideal else sensors.measure(x, noise[k])
-                ref = ref_all[k]
-                bounds = Bounds(*(b[k] for b in bounds_all))
-                d = ctx.d_signal[k]
-                x_all[k] = x
-                y_all[k] = y
-                if tip:
-                    d_all[k] = d + kin.tip_forces_torque(plant.params, x[:n], f_all[k])
-                else:
-                    d_all[k] = d
-                if not np.all(np.isfinite(x)):
-                    return (Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1)
-                values = constrained_quantities(x, ref[0], n)
-                margin = margins(values, bounds)
-                margin_all[k] = margin
-                if np.any(margin <= 0.0):
-                    return _violated(_violation(margin, t, values, bounds), k)
-                y_used = y_all[max(k - delay, 0)] if delay else y
-                u, diag = controller(t, y_used, ref, bounds, ctx.control_period)
-                u = _checked_control(u, n)
-                u_all[k] = u
-                for key, out in keys:
-                    out[k] = diag[key]
-                if not np.all(np.isfinite(u)):
-                    return (Status.DIVERGED, f"non-finite control at t = {t:.6g} s", None, k + 1)
-                plant.set_ctrl(u)
-                plant.set_joint_disturbance(d)
-                if tip:
-                    plant.set_tip_forces(f_all[k])
-                plant.step(ctx.substeps, forward=False)
-                warnings = plant.warnings()
-                if warnings:
-                    return (Status.DIVERGED, f"MuJoCo warning {warnings} after t = {t:.6g} s",
-                            None, k + 1)
+                stop, y_used, ref, bounds = observe(k)
+                if stop is not None:
+                    return stop
+                u, diag = controller(k * control_period, y_used, ref, bounds, control_period)
+                stop = actuate(k, u, diag)
+                if stop is not None:
+                    return stop
         return None, "", None, k1
 
     return chunk
+
+
+#: Step k's sensing half: k -> (stop, y_used, ref, bounds); see `control_step`.
+Observe = Callable[[int], tuple]
+#: Step k's acting half: (k, u, diagnostics) -> stop; see `control_step`.
+Actuate = Callable[[int, object, dict], tuple | None]
+
+
+def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
+    """The two halves of one control step of the numpy path, on the rows of `ctx.arrays`.
+
+    ``observe(k)`` reads the true state x at t_k = k·control_period and the measured y (sensor
+    model, noise row k), writes rows k of x, y, d and margin, and returns ``(stop, y_used,
+    ref, bounds)``: `stop` is None, or the chunk's stop tuple ``(status, message, violation,
+    k + 1)`` when x is non-finite or outside the constraints; `y_used` is y of step
+    k - measurement_delay (of step 0 before that), what the controller is given; `ref` (5, n)
+    and `bounds` are the grid's rows k. ``actuate(k, u, diag)`` checks u ((n,) N·m, a
+    `ControllerError` otherwise), writes rows k of u and of the diagnostics, applies u and the
+    disturbances and advances the plant by one control period; it returns None, or the stop
+    tuple for a non-finite u or a MuJoCo warning. A caller runs them under
+    ``np.errstate(over="ignore", invalid="ignore", divide="ignore")`` (a law that blows up is a
+    "diverged" status, not a numpy warning).
+    """
+    plant, arrays, n = ctx.plant, ctx.arrays, ctx.n
+    sensors, noise, ideal, delay = ctx.sensors, ctx.noise, ctx.sensors.ideal, ctx.delay
+    keys = [(key, arrays[f"diag/{key}"]) for key in ctx.shapes]
+    x_all, y_all, ref_all = arrays["x"], arrays["y"], arrays["ref"]
+    d_all, f_all, u_all, margin_all = arrays["d"], arrays["f_tip"], arrays["u"], arrays["margin"]
+    bounds_all = [arrays[key] for key in _BOUND_KEYS]
+    tip, d_signal, substeps = ctx.tip, ctx.d_signal, ctx.substeps
+
+    def observe(k: int) -> tuple:
+        t = k * ctx.control_period
+        x = plant.state()
+        y = x if ideal else sensors.measure(x, noise[k])
+        ref = ref_all[k]
+        bounds = Bounds(*(b[k] for b in bounds_all))
+        x_all[k] = x
+        y_all[k] = y
+        if tip:
+            d_all[k] = d_signal[k] + kin.tip_forces_torque(plant.params, x[:n], f_all[k])
+        else:
+            d_all[k] = d_signal[k]
+        if not np.all(np.isfinite(x)):
+            return (Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1), \
+                None, ref, bounds
+        values = constrained_quantities(x, ref[0], n)
+        margin = margins(values, bounds)
+        margin_all[k] = margin
+        if np.any(margin <= 0.0):
+            return _violated(_violation(margin, t, values, bounds), k), None, ref, bounds
+        return None, (y_all[max(k - delay, 0)] if delay else y), ref, bounds
+
+    def actuate(k: int, u, diag: dict) -> tuple | None:
+        u = _checked_control(u, n)
+        u_all[k] = u
+        for key, out in keys:
+            out[k] = diag[key]
+        t = k * ctx.control_period
+        if not np.all(np.isfinite(u)):
+            return (Status.DIVERGED, f"non-finite control at t = {t:.6g} s", None, k + 1)
+        plant.set_ctrl(u)
+        plant.set_joint_disturbance(d_signal[k])
+        if tip:
+            plant.set_tip_forces(f_all[k])
+        plant.step(substeps, forward=False)
+        warnings = plant.warnings()
+        if warnings:
+            return (Status.DIVERGED, f"MuJoCo warning {warnings} after t = {t:.6g} s",
+                    None, k + 1)
+        return None
+
+    return observe, actuate
 
 
 def _compiled_chunk(ctx: _Context, loop) -> Chunk:
