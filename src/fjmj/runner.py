@@ -335,11 +335,11 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
     """The two halves of one control step of the numpy path, on the rows of `ctx.arrays`.
 
     ``observe(k)`` reads the true state x at t_k = k·control_period and the measured y (sensor
-    model, noise row k), writes rows k of x, y, d and margin, and returns ``(stop, y_used,
-    ref, bounds)``: `stop` is None, or the chunk's stop tuple ``(status, message, violation,
-    k + 1)`` when x is non-finite or outside the constraints; `y_used` is y of step
-    k - measurement_delay (of step 0 before that), what the controller is given; `ref` (5, n)
-    and `bounds` are the grid's rows k. ``actuate(k, u, diag)`` checks u ((n,) N·m, a
+    model, noise row k), writes rows k of x, y, d and (for a finite x) margin, and returns
+    ``(stop, y_used, ref, bounds)``: `stop` is None, or the chunk's stop tuple ``(status,
+    message, violation, k + 1)`` when x is non-finite or outside the constraints; `y_used`
+    is y of step k - measurement_delay (of step 0 before that), what the controller is given;
+    `ref` (5, n) and `bounds` are the grid's rows k. ``actuate(k, u, diag)`` checks u ((n,) N·m, a
     `ControllerError` otherwise), writes rows k of u and of the diagnostics, applies u and the
     disturbances and advances the plant by one control period; it returns None, or the stop
     tuple for a non-finite u or a MuJoCo warning. A caller runs them under
@@ -366,18 +366,19 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
             d_all[k] = d_signal[k] + kin.tip_forces_torque(plant.params, x[:n], f_all[k])
         else:
             d_all[k] = d_signal[k]
+        y_used = y_all[max(k - delay, 0)] if delay else y
         if not np.all(np.isfinite(x)):
             return (Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1), \
-                None, ref, bounds
+                y_used, ref, bounds
         values = constrained_quantities(x, ref[0], n)
         margin = margins(values, bounds)
         margin_all[k] = margin
         if np.any(margin <= 0.0):
-            return _violated(_violation(margin, t, values, bounds), k), None, ref, bounds
-        return None, (y_all[max(k - delay, 0)] if delay else y), ref, bounds
+            return _violated(_violation(margin, t, values, bounds), k), y_used, ref, bounds
+        return None, y_used, ref, bounds
 
     def actuate(k: int, u, diag: dict) -> tuple | None:
-        u = _checked_control(u, n)
+        u = checked_control(u, n)
         u_all[k] = u
         for key, out in keys:
             out[k] = diag[key]
@@ -499,15 +500,16 @@ def allocate(steps: int, n: int, diag_shapes: dict[str, tuple[int, ...]], *,
     return (arrays, diag) if flat else arrays
 
 
-def _checked_control(u, n: int) -> np.ndarray:
-    """u as a float64 (n,) array, or a `ControllerError` naming the shape it had."""
+def checked_control(u, n: int, *, name: str = "controller: u", unit: str = "N·m",
+                     error: type[Exception] = ControllerError) -> np.ndarray:
+    """u as a float64 (n,) array, or `error` naming the shape it had (`name` and `unit` word
+    the message: an environment checks its actions with them, `fjmj.envs`)."""
     try:
         arr = np.asarray(u, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ControllerError(f"controller: u must be {n} numbers (N·m), got "
-                              f"{type(u).__name__}") from None
+        raise error(f"{name} must be {n} numbers ({unit}), got {type(u).__name__}") from None
     if arr.shape != (n,):
-        raise ControllerError(f"controller: u must have shape ({n},), got {arr.shape}")
+        raise error(f"{name} must have shape ({n},), got {arr.shape}")
     return arr
 
 
