@@ -15,7 +15,8 @@ def test_export_model_writes_the_committed_text(tmp_path):
 def test_export_model_bad_input_is_a_one_line_error(capsys):
     assert cli.main(["export-model", "--timestep", "-1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == "fjmj export-model: error: --timestep: expected a value > 0 s, got -1.0"
+    assert err == ("fjmj export-model: error: --timestep: expected a finite value > 0 s and "
+                   "<= 0.1 s, got -1.0")
     assert cli.main(["export-model", "--preset", "nope"]) == 2
     assert "unknown preset 'nope'" in capsys.readouterr().err
 

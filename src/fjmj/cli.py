@@ -37,24 +37,50 @@ def _params_from_args(args: argparse.Namespace):
             rotor_placement=args.placement,
         )
     except ValueError as exc:
-        raise UserError(str(exc)) from None
+        raise UserError(f"--preset {args.preset}: {exc}") from None
+
+
+def _write_output(flag: str, output: str, text: str) -> None:
+    """Write `text` to the file `output` (named by `flag`) atomically, or a one-line UserError
+    naming what is wrong with the path."""
+    from fjmj.errors import one_line
+    from fjmj.summary import write_text
+
+    path = Path(output)
+    shown = f"{flag} {one_line(output, 120)}"
+    if path.is_dir():
+        raise UserError(f"{shown}: is a folder; expected a file name")
+    parent = path.parent
+    if not parent.is_dir():
+        where = one_line(str(parent), 80)
+        why = f"{where} is a file, not a folder" if parent.exists() else \
+            f"the folder {where} does not exist"
+        raise UserError(f"{shown}: cannot write: {why}")
+    try:
+        write_text(path, text)
+    except OSError as exc:
+        raise UserError(f"{shown}: cannot write: {exc.strerror or exc}") from None
 
 
 def cmd_export_model(args: argparse.Namespace) -> int:
     """Write the MJCF of a preset, or of a scenario's robot and plant."""
+    import math
+
     from fjmj import mjcf
+    from fjmj.scenario import MAX_TIMESTEP
 
     if args.scenario is not None:
         xml = _load(args.scenario, []).mjcf_xml()
     else:
         params = _params_from_args(args)
-        if not args.timestep > 0:
-            raise UserError(f"--timestep: expected a value > 0 s, got {args.timestep}")
+        if not (math.isfinite(args.timestep) and 0 < args.timestep <= MAX_TIMESTEP):
+            raise UserError(f"--timestep: expected a finite value > 0 s and <= "
+                            f"{MAX_TIMESTEP:g} s, got {args.timestep}")
         xml = mjcf.to_xml_string(params, timestep=args.timestep, integrator=args.integrator)
     if args.output in (None, "-"):
         sys.stdout.write(xml)
     else:
-        Path(args.output).write_text(xml)
+        _write_output("-o", args.output, xml)
         print(f"wrote {args.output}", file=sys.stderr)
     return 0
 

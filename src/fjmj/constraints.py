@@ -11,16 +11,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from fjmj.compiled import kernel
+from fjmj.params import shaped
 
 STATE_NAMES = ("z1 (link angle error)", "x2 (link velocity)", "x3 (rotor angle)",
                "x4 (rotor velocity)")
 
 
 def _bounds(value: object, n: int, name: str) -> np.ndarray:
-    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (4, n)).copy()
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+    """`value` as read-only (4, n) bounds: a number, n per-joint values (every state), 4 rows
+    of one value, or the full (4, n) table; a ValueError naming `name` otherwise."""
+    arr = shaped(value, (4, n), name, f"a number, {n} values, 4 rows of 1 value or 4 rows of "
+                 f"{n} values (rows z1, x2, x3, x4)")
+    if np.any(arr <= 0):
         raise ValueError(f"{name}: every bound must be finite and > 0")
-    arr.setflags(write=False)
     return arr
 
 

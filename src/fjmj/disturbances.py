@@ -17,6 +17,12 @@ import numpy as np
 
 from fjmj.compiled import kernel
 from fjmj.params import per_joint as _vec
+from fjmj.params import shaped
+
+#: Most sinusoids per joint of `BandLimitedNoise`. Each costs n sines per control step and
+#: 2n floats of state; by the central limit theorem a sum of K random-phase sinusoids is
+#: Gaussian to about 1/sqrt(K) already, 3 % at 1024, so more buys nothing but time and memory.
+MAX_NOISE_COMPONENTS = 1024
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -131,8 +137,9 @@ class BandLimitedNoise:
         object.__setattr__(self, "std", _vec(self.std, self.n, "std"))
         if not (np.isfinite(self.cutoff) and self.cutoff > 0):
             raise ValueError(f"cutoff: expected a finite value > 0 Hz, got {self.cutoff}")
-        if self.components < 1:
-            raise ValueError(f"components: expected >= 1, got {self.components}")
+        if not 1 <= self.components <= MAX_NOISE_COMPONENTS:
+            raise ValueError(f"components: expected 1 to {MAX_NOISE_COMPONENTS} sinusoids per "
+                             f"joint, got {self.components}")
         rng = np.random.default_rng(self.seed)
         freq = self.cutoff * (1.0 - rng.random((self.n, self.components)))
         phase = 2.0 * np.pi * rng.random((self.n, self.components))
@@ -168,11 +175,8 @@ class TipForce:
     def __post_init__(self) -> None:
         if not 1 <= self.link <= self.n:
             raise ValueError(f"link: expected 1..{self.n}, got {self.link}")
-        force = np.broadcast_to(np.asarray(self.force, dtype=np.float64), (3,)).copy()
-        if not np.all(np.isfinite(force)):
-            raise ValueError("force: expected 3 finite numbers (N)")
-        force.setflags(write=False)
-        object.__setattr__(self, "force", force)
+        object.__setattr__(self, "force", shaped(self.force, (3,), "force",
+                                                 "a number or 3 numbers (N; world x, y, z)"))
         if not self.start < self.stop:
             raise ValueError(f"start: expected start < stop, got {self.start} >= {self.stop}")
 

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fjmj.errors import brief
+
 MAX_LINKS = 10
 
 #: A "point" link is a point mass at the distal end. MuJoCo's compiler rejects a moving body whose
@@ -21,38 +23,71 @@ ZERO_ANGLES = ("down", "horizontal")
 ROTOR_PLACEMENTS = ("reduced", "mounted")
 
 
-def _vector(name: str, value: object, n: int | None) -> np.ndarray:
-    """Return `value` as a read-only float64 vector, checking its length against n."""
-    arr = np.array(value, dtype=np.float64).reshape(-1)
-    if n is not None and arr.shape[0] != n:
-        raise ValueError(f"{name}: expected {n} values (one per joint), got {arr.shape[0]}")
+def _described(value: object) -> str:
+    """How a value of the wrong shape looks in a message: the number itself, how many values a
+    list has ("3"), or "a nested list of shape (1, 2)"."""
+    shape = np.shape(value)
+    if len(shape) == 0:
+        return brief(value)
+    if len(shape) == 1:
+        return str(shape[0])
+    return f"a nested list of shape {shape}"
+
+
+def _floats(name: str, value: object, expected: str) -> np.ndarray:
+    """`value` as a float64 array, or a ValueError naming `name` and what was `expected`."""
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {expected}, got {brief(value)}") from None
+
+
+def _finite(name: str, arr: np.ndarray) -> None:
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
+        raise ValueError(f"{name}: every value must be finite, got {brief(arr.tolist())}")
+
+
+def _vector(name: str, value: object, n: int | None) -> np.ndarray:
+    """Return `value` as a read-only float64 vector, checking its length against n (a number
+    is one value; a nested list is refused, not flattened)."""
+    expected = f"{n} values (one per joint)" if n is not None else "a list of per-joint values"
+    arr = _floats(name, value, expected)
+    if arr.ndim > 1:
+        raise ValueError(f"{name}: expected {expected}, got {_described(value)}")
+    arr = arr.reshape(-1)
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name}: expected {expected}, got {arr.shape[0]}")
+    _finite(name, arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def shaped(value: object, shape: tuple[int, ...], name: str, expected: str) -> np.ndarray:
+    """`value` broadcast to `shape` as a read-only float64 array (a copy), or a ValueError
+    naming `name`, what was `expected` (e.g. "a number or 3 numbers (N)") and what was given."""
+    arr = _floats(name, value, expected)
+    try:
+        arr = np.broadcast_to(arr, shape).copy()
+    except ValueError:
+        raise ValueError(f"{name}: expected {expected}, got {_described(value)}") from None
+    _finite(name, arr)
     arr.setflags(write=False)
     return arr
 
 
 def per_joint(value: object, n: int, name: str) -> np.ndarray:
     """A scalar or n values as a read-only (n,) float64 vector, or a ValueError naming `name`."""
-    try:
-        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
-    except ValueError:
-        raise ValueError(f"{name}: expected a scalar or {n} values (one per joint), "
-                         f"got {np.shape(value)[0] if np.ndim(value) else value}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
-    arr.setflags(write=False)
-    return arr
+    return shaped(value, (n,), name, f"a scalar or {n} values (one per joint)")
 
 
 def _positive(name: str, arr: np.ndarray) -> None:
     if np.any(arr <= 0.0):
-        raise ValueError(f"{name}: every value must be > 0, got {arr.tolist()}")
+        raise ValueError(f"{name}: every value must be > 0, got {brief(arr.tolist())}")
 
 
 def _nonnegative(name: str, arr: np.ndarray) -> None:
     if np.any(arr < 0.0):
-        raise ValueError(f"{name}: every value must be >= 0, got {arr.tolist()}")
+        raise ValueError(f"{name}: every value must be >= 0, got {brief(arr.tolist())}")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

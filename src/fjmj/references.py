@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fjmj.params import per_joint as _vec
+from fjmj.params import shaped
 
 
 def _sine_derivatives(amp, w, phase, t) -> np.ndarray:
@@ -55,14 +56,13 @@ class MultiSine:
     offset: np.ndarray | float = 0.0  # (n,) rad
 
     def __post_init__(self) -> None:
-        amps = np.atleast_2d(np.asarray(self.amplitudes, dtype=np.float64))
-        m = amps.shape[0]
-        for name, val in (("amplitudes", amps), ("frequencies", self.frequencies),
-                          ("phases", self.phases)):
-            arr = np.broadcast_to(np.asarray(val, dtype=np.float64), (m, self.n)).copy()
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name}: every value must be finite")
-            object.__setattr__(self, name, arr)
+        # m sinusoids: the rows of amplitudes (a number or n values is one sinusoid).
+        m = np.shape(self.amplitudes)[0] if np.ndim(self.amplitudes) >= 2 else 1
+        for name in ("amplitudes", "frequencies", "phases"):
+            object.__setattr__(self, name, shaped(
+                getattr(self, name), (m, self.n), name,
+                f"a number, {self.n} values or rows of {self.n} values (one row per sinusoid, "
+                f"{m} as in amplitudes)"))
         object.__setattr__(self, "offset", _vec(self.offset, self.n, "offset"))
 
     def derivatives(self, t: float) -> np.ndarray:

@@ -21,7 +21,7 @@ from fjmj import disturbances as dist
 from fjmj import dynamics as dyn
 from fjmj import mjcf, observers, references, sensors
 from fjmj.controllers import ControllerSpec, plugins
-from fjmj.errors import UserError
+from fjmj.errors import MAX_MESSAGE, UserError, brief, one_line
 from fjmj.model_error import ModelError
 from fjmj.params import MASS_DISTRIBUTIONS, PRESETS, ROTOR_PLACEMENTS, ZERO_ANGLES, RobotParams
 from fjmj.plant import PLANT_KINDS as PLANTS
@@ -29,6 +29,10 @@ from fjmj.plant import PLANT_KINDS as PLANTS
 #: Largest ω·dt for which each integrator is stable on an undamped oscillator is 2 for Euler;
 #: RK4's is 2.83, but we keep the issue's conservative dt < 2/ω_max for every integrator.
 STABILITY_LIMIT = 2.0
+
+#: s, the longest plant timestep accepted (10 Hz physics is already far too coarse for a joint
+#: spring; the stability check against the stiffest mode usually asks for much less).
+MAX_TIMESTEP = 0.1
 
 
 class ScenarioError(UserError, ValueError):
@@ -113,10 +117,26 @@ class Scenario:
         """The sum of the joint-space disturbances."""
         return dist.Sum(self.disturbances, self.params.n)
 
+    def check_plant(self, kind: str | None = None) -> None:
+        """Refuse running this scenario on the plant `kind` (the command line's --plant) when
+        the file's plant settings do not suit it, before anything is written.
+
+        Raises:
+            ScenarioError: e.g. the analytic plant for a scenario with integrator = "Euler".
+        """
+        if kind is not None:
+            _check_plant(self.plant, kind, _shown(self.source), f" of --plant {kind}")
+
     def build_plant(self, *, kind: str | None = None):
-        """The plant (MuJoCo or analytic, `kind` overriding the file)."""
+        """The plant (MuJoCo or analytic, `kind` overriding the file).
+
+        Raises:
+            ScenarioError: `kind` cannot run this scenario's plant settings (`check_plant`).
+            PlantError: the analytic plant for a robot with rotor friction.
+        """
         from fjmj.plant import make_plant
 
+        self.check_plant(kind)
         limit = None if self.plant.ctrl_limit is None else np.array(self.plant.ctrl_limit)
         kind = kind or self.plant.kind
         return make_plant(kind, self.params, timestep=self.plant.timestep,
@@ -125,17 +145,22 @@ class Scenario:
 
     def simulate(self, *, plant: str | None = None, progress=None, on_block=None,
                  engine: str | None = None, notify=None):
-        """Run this scenario (on `plant` "mujoco"/"analytic" if given); a `RunResult`."""
+        """Run this scenario (on `plant` "mujoco"/"analytic" if given); a `RunResult`.
+
+        A law that blows up (e.g. from an x0 on its bounds) ends the run as "diverged" or
+        "constraint_violated"; numpy's floating-point warnings are not printed.
+        """
         from fjmj.runner import run_closed_loop
 
-        return run_closed_loop(
-            self.build_plant(kind=plant), self.build_controller(), reference=self.reference,
-            constraints=self.constraints, disturbance=self.disturbance(), x0=self.x0(),
-            duration=self.run.duration, control_period=self.run.control_period,
-            sensors=self.sensors, tip_force_parts=self.tip_forces, progress=progress,
-            on_block=on_block, measurement_delay=self.run.measurement_delay, engine=engine,
-            notify=notify,
-        )
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return run_closed_loop(
+                self.build_plant(kind=plant), self.build_controller(),
+                reference=self.reference, constraints=self.constraints,
+                disturbance=self.disturbance(), x0=self.x0(), duration=self.run.duration,
+                control_period=self.run.control_period, sensors=self.sensors,
+                tip_force_parts=self.tip_forces, progress=progress, on_block=on_block,
+                measurement_delay=self.run.measurement_delay, engine=engine, notify=notify,
+            )
 
     def controller_params(self) -> RobotParams:
         """The robot the controller believes in: eq. (1)'s model of the plant.
@@ -167,19 +192,27 @@ class Scenario:
                                   integrator=self.plant.integrator, ctrl_limit=limit)
 
 
+def _error(file: str, key: str, text: str, *, sep: str = ": ") -> ScenarioError:
+    """'FILE: KEY: TEXT' (`sep` between key and text) on one line of at most MAX_MESSAGE
+    characters: the key path is shortened (a key may be long, or hold a newline), then the
+    text."""
+    head = f"{file}: {one_line(key or '<root>', 80)}{sep}"
+    return ScenarioError(head + one_line(text, max(40, MAX_MESSAGE - len(head))))
+
+
 class _Table:
     """A TOML table being consumed key by key; unknown leftovers are errors."""
 
     def __init__(self, data: Any, path: str, file: str) -> None:
         if not isinstance(data, dict):
-            raise ScenarioError(f"{file}: {path or '<root>'}: expected a table")
+            raise _error(file, path, "expected a table")
         self.data, self.path, self.file, self.used = data, path, file, set()
 
     def key(self, key: str) -> str:
         return f"{self.path}.{key}" if self.path else key
 
     def error(self, key: str, expected: str) -> ScenarioError:
-        return ScenarioError(f"{self.file}: {self.key(key)}: expected {expected}")
+        return _error(self.file, self.key(key), f"expected {expected}")
 
     def has(self, key: str) -> bool:
         return key in self.data
@@ -198,9 +231,9 @@ class _Table:
         if value is None:
             raise self.error(key, "a string (missing)")
         if not isinstance(value, str):
-            raise self.error(key, f"a string, got {type(value).__name__} {value!r}")
+            raise self.error(key, f"a string, got {type(value).__name__} {brief(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"one of {', '.join(map(repr, choices))}, got {value!r}")
+            raise self.error(key, f"one of {', '.join(map(repr, choices))}, got {brief(value)}")
         return value
 
     def number(self, key: str, default: float | None = None, *, low: float | None = None,
@@ -209,7 +242,7 @@ class _Table:
         if value is None:
             raise self.error(key, "a number (missing)")
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"a number, got {type(value).__name__} {value!r}")
+            raise self.error(key, f"a number, got {type(value).__name__} {brief(value)}")
         value = float(value)
         _check_range(self, key, value, low, low_open, high)
         return value
@@ -217,7 +250,7 @@ class _Table:
     def integer(self, key: str, default: int, *, low: int | None = None) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"an integer, got {type(value).__name__} {value!r}")
+            raise self.error(key, f"an integer, got {type(value).__name__} {brief(value)}")
         if low is not None and value < low:
             raise self.error(key, f"an integer >= {low}, got {value}")
         return value
@@ -229,11 +262,11 @@ class _Table:
             return None
         arr = _numeric(value)
         if arr is None:
-            raise self.error(key, f"a number or a list of numbers, got {value!r}")
+            raise self.error(key, f"a number or a list of numbers, got {brief(value)}")
         if not np.all(np.isfinite(arr)):
             raise self.error(key, "finite numbers")
         if length is not None and (arr.ndim != 1 or arr.shape[0] != length):
-            raise self.error(key, f"a list of {length} numbers, got {value!r}")
+            raise self.error(key, f"a list of {length} numbers, got {brief(value)}")
         return arr
 
     def finish(self) -> None:
@@ -307,7 +340,7 @@ def _fields(table: _Table, cls: type, n: int, what: str, *, extra: dict | None =
     try:
         return cls(n=n, **kwargs) if takes_n else cls(**kwargs)
     except (ValueError, TypeError) as exc:
-        raise ScenarioError(f"{table.file}: {table.path}: {exc}") from None
+        raise _error(table.file, table.path, str(exc)) from None
 
 
 def _observer(table: _Table, default: observers.ObserverParams) -> observers.ObserverParams:
@@ -353,7 +386,7 @@ def _robot(table: _Table) -> RobotParams:
                        for k, v in changed.items()}  # a number sets every joint
             return params.replace(**changed) if changed else params
         except ValueError as exc:
-            raise ScenarioError(f"{table.file}: robot.{exc}") from None
+            raise _error(table.file, "robot", str(exc), sep=".") from None
     kw: dict[str, Any] = dict(nonideal)
     for key in ("mass", "length", "stiffness", "rotor_inertia", "rotor_damping"):
         if not table.has(key):
@@ -367,7 +400,7 @@ def _robot(table: _Table) -> RobotParams:
     try:
         return RobotParams(**shape, **kw)
     except ValueError as exc:
-        raise ScenarioError(f"{table.file}: robot.{exc}") from None
+        raise _error(table.file, "robot", str(exc), sep=".") from None
 
 
 def _controller(table: _Table, n: int,
@@ -381,7 +414,7 @@ def _controller(table: _Table, n: int,
         kind = table.string("kind", "paper")
         spec = plugins.lookup(kind)
         if spec is None:
-            raise table.error("kind", f"one of {', '.join(map(repr, known))}, got {kind!r}")
+            raise table.error("kind", f"one of {', '.join(map(repr, known))}, got {brief(kind)}")
     if spec.gains is None:
         table.finish()
         return kind, spec, None
@@ -390,17 +423,33 @@ def _controller(table: _Table, n: int,
 
 def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
                    plugin: tuple[str, ControllerSpec] | None = None,
-                   overrides: tuple[str, ...] = ()) -> Scenario:
-    """Scenario from an already-parsed TOML document (`plugin`: a command-line controller)."""
+                   overrides: tuple[str, ...] = (), source: str | None = None) -> Scenario:
+    """Scenario from an already-parsed TOML document.
+
+    Args:
+        data: the document (as `tomllib` returns it, overrides applied).
+        file: names the file in errors (and is the scenario's source unless `source` is given).
+        text: the TOML text as read.
+        plugin: a command-line controller (its path and spec).
+        overrides: the --set assignments applied to `data`.
+        source: the path the scenario was read from (default `file`).
+
+    Raises:
+        ScenarioError: any bad key or value, as one line naming `file` and the key.
+    """
+    source = file if source is None else source
+    file = _shown(file)
+    _check_depth(data, file)
     root = _Table(data, "", file)
     params = _robot(root.table("robot"))
     n = params.n
+    _check_mass_matrix(params, file)
 
     pt = root.table("plant")
     plant = PlantConfig(
         kind=pt.string("kind", "mujoco", choices=PLANTS),
         integrator=pt.string("integrator", "RK4", choices=mjcf.INTEGRATORS),
-        timestep=pt.number("timestep", 1e-3, low=0.0, low_open=True, high=0.1),
+        timestep=pt.number("timestep", 1e-3, low=0.0, low_open=True, high=MAX_TIMESTEP),
         ctrl_limit=None,
     )
     limit = pt.numbers("ctrl_limit", length=n)
@@ -409,10 +458,9 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
             raise pt.error("ctrl_limit", f"{n} numbers > 0 (N·m)")
         plant = dataclasses.replace(plant, ctrl_limit=tuple(limit.tolist()))
     pt.finish()
-    if plant.kind == "analytic" and plant.integrator != "RK4":
-        raise root.error("plant.integrator", "'RK4' for the analytic plant")
-    omega_max = dyn.stiffest_frequency(params, np.zeros(n))
-    if plant.timestep * omega_max >= STABILITY_LIMIT:
+    _check_plant(plant, plant.kind, file, "")
+    omega_max = _stiffest_frequency(params, file)
+    if not plant.timestep * omega_max < STABILITY_LIMIT:
         raise root.error("plant.timestep", f"a step below 2/ω_max = {2 / omega_max:.4g} s "
                          f"(stiffest spring mode {omega_max:.4g} rad/s), got {plant.timestep:g}")
 
@@ -451,21 +499,110 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
     if not _whole(run.control_period / plant.timestep):
         raise root.error("run.control_period", f"a whole multiple of plant.timestep = "
                          f"{plant.timestep:g} s, got {run.control_period:g}")
+    _check_duration(run, n, root)
     sensor_model = _sensors(root.table("sensors"), n, run.seed)
     record = _record(root.table("record"), 1.0 / run.control_period)
     mt = root.table("metrics")
     settle = mt.raw("settle")
     if settle is not None:
         settle = mt.number("settle", low=0.0)
+        if settle >= run.duration:
+            raise mt.error("settle", f"a time before the end of the run (run.duration = "
+                           f"{run.duration:g} s), got {settle:g}")
     mt.finish()
     root.finish()
-    return Scenario(name=Path(file).stem, source=file, text=text, params=params, plant=plant,
+    return Scenario(name=Path(source).stem, source=source, text=text, params=params,
+                    plant=plant,
                     reference=reference, disturbances=tuple(joint_parts),
                     tip_forces=tuple(tip_parts), constraints=constraints,
                     controller_kind=controller_kind, controller_spec=spec, gains=gains,
                     run=run, sensors=sensor_model, record=record, model_error=model_error,
                     metrics=MetricsConfig(settle=settle), overrides=tuple(overrides))
 
+
+def _check_depth(data: dict, file: str) -> None:
+    """Refuse a document nested deeper than MAX_DEPTH (what the loader recurses into must fit
+    Python's stack; an override can nest as deep as its key path)."""
+    stack = [(data, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise ScenarioError(f"{file}: not valid here: tables or arrays nested deeper than "
+                                f"{MAX_DEPTH} levels")
+        children = node.values() if isinstance(node, dict) else node
+        stack.extend((child, depth + 1) for child in children if isinstance(child, dict | list))
+
+
+#: Largest condition number of the link inertia matrix M(q = 0) accepted. Solving
+#: M q̈ = τ loses about log10(cond) of float64's 16 digits (relative error ≈ cond · 2.2e-16),
+#: so at 1e12 the accelerations keep about 4 correct digits; beyond it they are noise.
+MAX_MASS_CONDITION = 1e12
+
+
+def _check_mass_matrix(params: RobotParams, file: str) -> None:
+    """Refuse links so light or short (against each other) that M(q = 0) is singular to
+    working precision: the plant and the laws could not solve for the accelerations."""
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvalsh(dyn.mass_matrix(params, np.zeros(params.n)))
+    cond = eig[-1] / eig[0] if eig[0] > 0 and np.isfinite(eig[-1]) else math.inf
+    if not cond <= MAX_MASS_CONDITION:
+        about = params.mass * params.com**2 + params.inertia  # each link about its joint
+        i = int(np.argmin(about))
+        raise ScenarioError(
+            f"{file}: robot.mass, robot.length: expected links whose inertia matrix M(q = 0) "
+            f"is invertible to working precision (condition number <= {MAX_MASS_CONDITION:g}),"
+            f" got {cond:.3g}; link {i + 1} has m c² + I = {about[i]:.3g} kg·m²")
+
+
+def _stiffest_frequency(params: RobotParams, file: str) -> float:
+    """rad/s, `dyn.stiffest_frequency` at q = 0, or an error naming the keys when K against
+    the inertias is out of float64's range (ω² = K/J overflows)."""
+    with np.errstate(all="ignore"):
+        try:
+            omega = dyn.stiffest_frequency(params, np.zeros(params.n))
+        except np.linalg.LinAlgError:
+            omega = math.inf
+    if not math.isfinite(omega):
+        ratio = params.stiffness / params.rotor_inertia
+        raise ScenarioError(f"{file}: robot.stiffness, robot.rotor_inertia: expected a spring "
+                            f"mode ω² ≈ K/J within float64's range, got K/J up to "
+                            f"{ratio.max():.3g} 1/s²")
+    return omega
+
+
+def _check_plant(plant: PlantConfig, kind: str, file: str, how: str) -> None:
+    """Refuse a plant `kind` that cannot run `plant`'s settings (`how`: where kind was set)."""
+    if kind == "analytic" and plant.integrator != "RK4":
+        raise ScenarioError(f"{file}: plant.integrator: expected 'RK4' for the analytic "
+                            f"plant{how}, got {plant.integrator!r} (it integrates eq. (2) "
+                            "with RK4 only)")
+
+
+#: Most memory the runner may preallocate for one run's samples, in bytes: it keeps every
+#: control step of every recorded quantity (`runner.allocate`) until the run ends.
+MAX_RUN_BYTES = 4 * 2**30
+
+
+def run_bytes_per_step(n: int) -> int:
+    """Bytes the runner preallocates per control step for an n-link arm (before the
+    controller's diagnostics): every array of `runner.allocate`, 8 bytes a number."""
+    from fjmj.runner import allocate
+
+    return 8 * sum(int(np.prod(a.shape[1:])) for a in allocate(0, n, {}).values())
+
+
+def _check_duration(run: RunConfig, n: int, root: _Table) -> None:
+    """Refuse a run with no control step, or with more steps than MAX_RUN_BYTES holds."""
+    if run.duration < run.control_period * (1 - 1e-9):
+        raise root.error("run.duration", f"at least one control period "
+                         f"({run.control_period:g} s), got {run.duration:g}")
+    per_step = run_bytes_per_step(n)
+    max_steps = MAX_RUN_BYTES // per_step
+    if round(run.duration / run.control_period) > max_steps:
+        raise root.error("run.duration", f"at most {max_steps * run.control_period:g} s "
+                         f"({max_steps} control steps: the runner keeps every step in memory, "
+                         f"{per_step} B each for {n} links, {MAX_RUN_BYTES >> 30} GiB in all), "
+                         f"got {run.duration:g}")
 
 
 def _whole(ratio: float) -> bool:
@@ -493,10 +630,14 @@ def _sensors(table: _Table, n: int, seed: int) -> sensors.SensorModel:
             if value.ndim > 1 or (value.ndim == 1 and value.shape[0] != n):
                 raise table.error(key, f"a number or a list of {n} numbers ({unit})")
             if np.any(value < 0):
-                raise table.error(key, f"numbers >= 0 ({unit}), got {value.tolist()}")
+                raise table.error(key, f"numbers >= 0 ({unit}), got {brief(value.tolist())}")
             out[j] = value
     table.finish()
     return sensors.SensorModel(n=n, noise=noise, resolution=resolution, seed=seed)
+
+
+#: Most control steps between two recorded samples (a longer stride is longer than any run).
+MAX_STRIDE = 2**31
 
 
 def _record(table: _Table, control_rate: float) -> RecordConfig:
@@ -507,41 +648,93 @@ def _record(table: _Table, control_rate: float) -> RecordConfig:
     for item in outputs:
         if item not in OUTPUTS:
             raise table.error("outputs", f"names from {', '.join(map(repr, OUTPUTS))}, "
-                              f"got {item!r}")
+                              f"got {brief(item)}")
     rates = {}
     for key, default in (("display_rate", 100.0), ("view_rate", 50.0)):
+        given = table.has(key)
         rate = table.number(key, min(default, control_rate), low=0.0, low_open=True)
         if rate > control_rate * (1 + 1e-12) or not _whole(control_rate / rate):
-            raise table.error(key, f"a rate that divides the control rate {control_rate:g} Hz "
-                              f"(control rate / k for a whole k >= 1), got {rate:g}")
+            k = math.ceil(control_rate / min(rate, control_rate) - 1e-9)
+            expected = (f"a rate that divides the control rate {control_rate:g} Hz (control "
+                        f"rate / k for a whole k >= 1, e.g. {control_rate / k:g} for k = {k})")
+            if given:
+                raise table.error(key, f"{expected}, got {rate:g}")
+            raise table.error(key, f"{expected}; its default {rate:g} Hz does not divide it, "
+                              "so set it")
+        if control_rate / rate > MAX_STRIDE:
+            raise table.error(key, f"a rate of at least {control_rate / MAX_STRIDE:.3g} Hz (one "
+                              f"sample per 2^31 control steps), got {rate:g}")
         rates[key] = rate
     table.finish()
     return RecordConfig(outputs=tuple(dict.fromkeys(outputs)), **rates)
 
 
 def apply_override(data: dict, assignment: str, *, file: str) -> None:
-    """Apply one ``path.to.key=value`` override in place; the value is parsed as TOML."""
+    """Apply one ``path.to.key=value`` override in place; the value is parsed as one TOML
+    value (text that is not exactly one TOML value is taken as a string)."""
     if "=" not in assignment:
-        raise ScenarioError(f"{file}: --set {assignment!r}: expected path.to.key=value")
+        raise ScenarioError(f"{file}: --set {brief(assignment)}: expected path.to.key=value")
     path, _, text = assignment.partition("=")
     keys = path.strip().split(".")
+    shown = one_line(path.strip(), 80)
     try:
-        value = tomllib.loads(f"v = {text.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+        doc = tomllib.loads(f"v = {text.strip()}")
+        value = doc["v"] if len(doc) == 1 else text.strip()
+    except (tomllib.TOMLDecodeError, RecursionError):
         value = text.strip()
     node = data
     for i, key in enumerate(keys[:-1]):
-        if key.isdigit() and isinstance(node, list):
+        if key.isascii() and key.isdigit() and isinstance(node, list):
             if int(key) >= len(node):
-                raise ScenarioError(f"{file}: --set {path}: index {key} out of range")
+                raise ScenarioError(f"{file}: --set {shown}: index {key} out of range "
+                                    f"(the list has {len(node)} items)")
             node = node[int(key)]
             continue
         if not isinstance(node, dict):
-            raise ScenarioError(f"{file}: --set {path}: {'.'.join(keys[:i])} is not a table")
+            raise ScenarioError(f"{file}: --set {shown}: {one_line('.'.join(keys[:i]), 80)} "
+                                "is not a table")
         node = node.setdefault(key, {})
     if not isinstance(node, dict):
-        raise ScenarioError(f"{file}: --set {path}: {'.'.join(keys[:-1])} is not a table")
+        raise ScenarioError(f"{file}: --set {shown}: {one_line('.'.join(keys[:-1]), 80)} is "
+                            "not a table")
     node[keys[-1]] = value
+
+
+#: Largest scenario file read, in bytes: a scenario is a few kB of text written by a person;
+#: this only stops a wrong path (a disk image, /dev/zero) from being read into memory.
+MAX_FILE_BYTES = 16 * 2**20
+
+#: Deepest nesting of tables and arrays accepted (a scenario needs 4: controller.observer.kind,
+#: or the rows of controller.k); deeper documents would overflow Python's stack in the parser.
+MAX_DEPTH = 32
+
+
+def read_text(path: str | Path) -> str:
+    """The UTF-8 text of a scenario file (newlines made \\n, as Python's text mode does).
+
+    Raises:
+        ScenarioError: the file cannot be read, is larger than MAX_FILE_BYTES or is not UTF-8.
+    """
+    file = _shown(str(path))
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(f"{file}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{file}: not a scenario file: larger than {MAX_FILE_BYTES >> 20} "
+                            "MiB")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{file}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                            f"{exc.start}); a scenario is a TOML file") from None
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def _shown(file: str) -> str:
+    """A file name as errors show it: one line, at most 120 characters."""
+    return one_line(file, 120)
 
 
 def load_scenario(path: str | Path, *, overrides: list[str] | tuple[str, ...] = (),
@@ -556,22 +749,33 @@ def load_scenario(path: str | Path, *, overrides: list[str] | tuple[str, ...] = 
         plugin: ``package.module:factory`` of a controller outside fjmj (``--controller``);
             the file's ``[controller]`` table is then dropped (``--set controller.KEY=...``
             still sets the plug-in's gains).
+
+    Raises:
+        ScenarioError: any problem with the file, the overrides or a value (see `read_text`,
+            `loads`).
+        PluginError: `plugin` cannot be imported.
     """
-    file = str(path)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ScenarioError(f"{file}: cannot read: {exc.strerror}") from None
-    return loads(text, file=file, overrides=overrides, controller=controller, plugin=plugin)
+    return loads(read_text(path), file=str(path), overrides=overrides, controller=controller,
+                 plugin=plugin)
 
 
 def loads(text: str, *, file: str = "<scenario>", overrides: list[str] | tuple[str, ...] = (),
           controller: dict | None = None, plugin: str | None = None) -> Scenario:
-    """`load_scenario` of a scenario's TOML text (`file` names it in errors)."""
+    """`load_scenario` of a scenario's TOML text (`file` names it in errors).
+
+    Raises:
+        ScenarioError: text that is not TOML or is nested deeper than MAX_DEPTH, a bad
+            override or a bad value.
+        PluginError: `plugin` cannot be imported.
+    """
+    source, file = file, _shown(file)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
+        raise ScenarioError(f"{file}: not valid TOML: {one_line(str(exc), 200)}") from None
+    except RecursionError:
+        raise ScenarioError(f"{file}: not valid TOML here: tables or arrays nested deeper "
+                            f"than {MAX_DEPTH} levels") from None
     spec = None
     if plugin is not None:
         spec = (plugin, plugins.load_path(plugin))
@@ -580,7 +784,8 @@ def loads(text: str, *, file: str = "<scenario>", overrides: list[str] | tuple[s
         data["controller"] = dict(controller)
     for assignment in overrides:
         apply_override(data, assignment, file=file)
-    scen = parse_scenario(data, file=file, text=text, plugin=spec, overrides=tuple(overrides))
+    scen = parse_scenario(data, file=file, text=text, plugin=spec, overrides=tuple(overrides),
+                          source=source)
     if controller is not None and plugin is None:
         scen = dataclasses.replace(scen, controller_table=dict(controller))
     return scen

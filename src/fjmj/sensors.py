@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fjmj.compiled import kernel
+from fjmj.params import shaped
 
 QUANTITIES = ("q", "dq", "theta", "dtheta")  # the four blocks of x, in order
 UNITS = ("rad", "rad/s", "rad", "rad/s")
@@ -30,11 +31,10 @@ class SensorModel:
 
     def __post_init__(self) -> None:
         for name in ("noise", "resolution"):
-            arr = np.broadcast_to(np.asarray(getattr(self, name), dtype=np.float64),
-                                  (4, self.n)).copy()
-            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            arr = shaped(getattr(self, name), (4, self.n), name,
+                         f"a number or rows of {self.n} values (rows q, dq, theta, dtheta)")
+            if np.any(arr < 0):
                 raise ValueError(f"{name}: expected finite values >= 0")
-            arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
     @property
