@@ -71,7 +71,8 @@ def test_bad_parameters_are_rejected_naming_the_field(field, value, message):
 
 
 def test_n_out_of_range():
-    with pytest.raises(ValueError, match="n: the arm must have 1 to 10 links, got 11"):
+    with pytest.raises(ValueError,
+                       match=r"^mass: expected 1 to 10 values \(one per link\), got 11$"):
         RobotParams(mass=np.ones(11), length=np.ones(11), stiffness=np.ones(11),
                     rotor_inertia=np.ones(11), rotor_damping=np.ones(11))
 

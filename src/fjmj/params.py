@@ -128,7 +128,7 @@ class RobotParams:
         mass = _vector("mass", self.mass, None)
         n = int(mass.shape[0])
         if not 1 <= n <= MAX_LINKS:
-            raise ValueError(f"n: the arm must have 1 to {MAX_LINKS} links, got {n}")
+            raise ValueError(f"mass: expected 1 to {MAX_LINKS} values (one per link), got {n}")
         object.__setattr__(self, "n", n)
         _positive("mass", mass)
         object.__setattr__(self, "mass", mass)
@@ -187,12 +187,16 @@ class RobotParams:
                 raise ValueError(
                     f"com, inertia: given only with mass_distribution='general', not {kind!r}"
                 )
-            if kind == "point":
-                com = length.copy()
-                inertia = POINT_INERTIA_FRACTION * m * length**2
-            else:  # uniform rod
-                com = 0.5 * length
-                inertia = m * length**2 / 12.0
+            with np.errstate(over="ignore", under="ignore"):
+                if kind == "point":
+                    com = length.copy()
+                    inertia = POINT_INERTIA_FRACTION * m * length**2
+                else:  # uniform rod
+                    com = 0.5 * length
+                    inertia = m * length**2 / 12.0
+            if not np.all(np.isfinite(inertia)):
+                raise ValueError(f"length: expected links whose inertia (from m l²) is finite, "
+                                 f"got {brief(inertia.tolist())} kg·m²")
             com = _vector("com", com, n)
             inertia = _vector("inertia", inertia, n)
         object.__setattr__(self, "com", com)

@@ -126,6 +126,8 @@ class Scenario:
         """
         if kind is not None:
             _check_plant(self.plant, kind, _shown(self.source), f" of --plant {kind}")
+            if kind == "mujoco" and self.plant.kind != "mujoco":
+                _check_mujoco(self, _shown(self.source))
 
     def build_plant(self, *, kind: str | None = None):
         """The plant (MuJoCo or analytic, `kind` overriding the file).
@@ -209,6 +211,7 @@ class _Table:
         self.data, self.path, self.file, self.used = data, path, file, set()
 
     def key(self, key: str) -> str:
+        key = key or '""'  # TOML's spelling of the empty key
         return f"{self.path}.{key}" if self.path else key
 
     def error(self, key: str, expected: str) -> ScenarioError:
@@ -506,18 +509,18 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
     settle = mt.raw("settle")
     if settle is not None:
         settle = mt.number("settle", low=0.0)
-        if settle >= run.duration:
-            raise mt.error("settle", f"a time before the end of the run (run.duration = "
-                           f"{run.duration:g} s), got {settle:g}")
     mt.finish()
     root.finish()
-    return Scenario(name=Path(source).stem, source=source, text=text, params=params,
+    scen = Scenario(name=Path(source).stem, source=source, text=text, params=params,
                     plant=plant,
                     reference=reference, disturbances=tuple(joint_parts),
                     tip_forces=tuple(tip_parts), constraints=constraints,
                     controller_kind=controller_kind, controller_spec=spec, gains=gains,
                     run=run, sensors=sensor_model, record=record, model_error=model_error,
                     metrics=MetricsConfig(settle=settle), overrides=tuple(overrides))
+    if plant.kind == "mujoco":
+        _check_mujoco(scen, file)
+    return scen
 
 
 def _check_depth(data: dict, file: str) -> None:
@@ -554,6 +557,25 @@ def _check_mass_matrix(params: RobotParams, file: str) -> None:
             f" got {cond:.3g}; link {i + 1} has m c² + I = {about[i]:.3g} kg·m²")
 
 
+def _check_mujoco(scen: Scenario, file: str) -> None:
+    """Compile the scenario's MJCF (kept for its run) and refuse an arm MuJoCo will not build,
+    e.g. a body whose mass or inertia is below mjMINVAL (1e-15)."""
+    import mujoco
+
+    try:
+        mujoco.MjModel.from_xml_string(scen.mjcf_xml())
+    except ValueError as exc:
+        lines = str(exc).removeprefix("Error: ").splitlines() or ["(no message)"]
+        element = next((line.split("'")[1] for line in lines[1:]
+                        if line.startswith("Element name '") and line.count("'") >= 2), "")
+        keys = {"link": "robot.mass, robot.length, robot.com, robot.inertia",
+                "rotor": "robot.rotor_inertia, robot.rotor_mass"}.get(element.split("_")[0],
+                                                                       "robot")
+        where = f" at body {element}" if element else ""
+        raise ScenarioError(f"{file}: {keys}: expected an arm that MuJoCo can build, got "
+                            f"{one_line(lines[0], 120)}{where}") from None
+
+
 def _stiffest_frequency(params: RobotParams, file: str) -> float:
     """rad/s, `dyn.stiffest_frequency` at q = 0, or an error naming the keys when K against
     the inertias is out of float64's range (ω² = K/J overflows)."""
@@ -563,7 +585,8 @@ def _stiffest_frequency(params: RobotParams, file: str) -> float:
         except np.linalg.LinAlgError:
             omega = math.inf
     if not math.isfinite(omega):
-        ratio = params.stiffness / params.rotor_inertia
+        with np.errstate(over="ignore"):
+            ratio = params.stiffness / params.rotor_inertia
         raise ScenarioError(f"{file}: robot.stiffness, robot.rotor_inertia: expected a spring "
                             f"mode ω² ≈ K/J within float64's range, got K/J up to "
                             f"{ratio.max():.3g} 1/s²")
