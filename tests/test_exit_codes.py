@@ -96,13 +96,15 @@ def test_a_run_longer_than_4_gib_of_samples_is_refused_at_load(tmp_path, capsys)
     out = tmp_path / "out"
     assert _error(capsys, ["run", str(SCEN), "--out", str(out), "--quiet",
                            "--set", "run.duration=1e9"]) == (
-        f"{SCEN}: run.duration: expected at most 5772.81 s (5772805 control steps: the runner "
-        "keeps every step in memory, 744 B each for 2 links, 4 GiB in all), got 1e+09")
+        f"{SCEN}: run.duration: expected at most 5772.805 s (5772805 control steps: the runner "
+        "keeps every step in memory, 744 B each for 2 links, 4 GiB in all), got 1000000000")
     assert not out.exists()  # refused before anything was written (no .partial)
-    # the limit is exact: max_steps steps of 1 ms load, one more does not
+    # the limit is exact: max_steps steps of 1 ms load, one more does not (5772.8055 s is
+    # 5772806 steps: the runner rounds half to even)
     assert load_scenario(SCEN, overrides=["run.duration=5772.805"]).run.duration == 5772.805
-    with pytest.raises(ScenarioError, match=r"run\.duration: expected at most 5772\.81 s"):
-        load_scenario(SCEN, overrides=["run.duration=5772.806"])
+    for duration in ("5772.806", "5772.8055"):
+        with pytest.raises(ScenarioError, match=rf"at most 5772\.805 s .*, got {duration}$"):
+            load_scenario(SCEN, overrides=[f"run.duration={duration}"])
 
 
 def test_a_run_shorter_than_one_control_period_is_refused(capsys):

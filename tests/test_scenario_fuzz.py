@@ -4,6 +4,7 @@ is one line of at most 300 characters. Every test is derandomized (the same exam
 
 import copy
 import io
+import logging
 import math
 import tomllib
 import warnings
@@ -112,13 +113,24 @@ def test_unmutated_documents_load(path):
 
 
 def _cli(argv: list[str]) -> tuple[int, str]:
-    """(exit code, stderr) of `fjmj ARGV` run in process; a RuntimeWarning (numpy's) is an
-    error here, so a printed warning shows up as exit 1."""
-    err = io.StringIO()
-    with warnings.catch_warnings(), redirect_stderr(err), redirect_stdout(io.StringIO()):
-        warnings.simplefilter("error", RuntimeWarning)
-        code = cli.main(argv)
-    return code, err.getvalue()
+    """(exit code, stderr) of `fjmj ARGV` run in process. A RuntimeWarning (numpy's) is an
+    error here, so it shows up as exit 1; a MuJoCo warning (logged through absl by dm_control,
+    to the stderr of the process, not to sys.stderr) is added to the stderr returned."""
+    err, logged = io.StringIO(), []
+
+    def collect(record: logging.LogRecord) -> bool:
+        logged.append(f"{record.levelname}:{record.name}:{record.getMessage()}\n")
+        return False
+
+    absl = logging.getLogger("absl")
+    absl.addFilter(collect)
+    try:
+        with warnings.catch_warnings(), redirect_stderr(err), redirect_stdout(io.StringIO()):
+            warnings.simplefilter("error", RuntimeWarning)
+            code = cli.main(argv)
+    finally:
+        absl.removeFilter(collect)
+    return code, err.getvalue() + "".join(logged)
 
 
 def _assert_clean(argv: list[str]) -> int:
@@ -126,7 +138,9 @@ def _assert_clean(argv: list[str]) -> int:
     returns the exit code."""
     code, err = _cli(argv)
     assert code in (0, 2), err
-    if code == 2:
+    if code == 0:  # nothing on stderr but export-model's "wrote FILE": no warning
+        assert err in ("", f"wrote {argv[-1]}\n"), err
+    else:
         lines = err.splitlines()
         prefix = f"fjmj {argv[0]}: error: "
         assert len(lines) == 1 and lines[0].startswith(prefix), err

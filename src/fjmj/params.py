@@ -38,7 +38,7 @@ def _floats(name: str, value: object, expected: str) -> np.ndarray:
     """`value` as a float64 array, or a ValueError naming `name` and what was `expected`."""
     try:
         return np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name}: expected {expected}, got {brief(value)}") from None
 
 

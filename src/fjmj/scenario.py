@@ -30,6 +30,10 @@ from fjmj.plant import PLANT_KINDS as PLANTS
 #: RK4's is 2.83, but we keep the issue's conservative dt < 2/ω_max for every integrator.
 STABILITY_LIMIT = 2.0
 
+#: s, the shortest plant timestep accepted: a nanosecond already limits a run to a few
+#: milliseconds (MAX_RUN_BYTES); shorter steps only overflow the rates derived from them.
+MIN_TIMESTEP = 1e-9
+
 #: s, the longest plant timestep accepted (10 Hz physics is already far too coarse for a joint
 #: spring; the stability check against the stiffest mode usually asks for much less).
 MAX_TIMESTEP = 0.1
@@ -246,7 +250,10 @@ class _Table:
             raise self.error(key, "a number (missing)")
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.error(key, f"a number, got {type(value).__name__} {brief(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond float64 (TOML's parser keeps every digit)
+            raise self.error(key, f"a finite number, got {brief(value)}") from None
         _check_range(self, key, value, low, low_open, high)
         return value
 
@@ -255,7 +262,9 @@ class _Table:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"an integer, got {type(value).__name__} {brief(value)}")
         if low is not None and value < low:
-            raise self.error(key, f"an integer >= {low}, got {value}")
+            raise self.error(key, f"an integer >= {low}, got {brief(value)}")
+        if not -2**63 <= value < 2**63:  # TOML integers are 64-bit; tomllib keeps any size
+            raise self.error(key, f"a 64-bit integer (at most 2^63 - 1), got {brief(value)}")
         return value
 
     def numbers(self, key: str, default: Any = None, *, length: int | None = None) -> Any:
@@ -297,7 +306,7 @@ def _numeric(value: Any) -> np.ndarray | None:
         return None
     try:
         return np.array(value, dtype=np.float64)
-    except ValueError:  # ragged
+    except (ValueError, OverflowError):  # ragged, or an integer beyond float64
         return None
 
 
@@ -460,6 +469,9 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
         if np.any(limit <= 0):
             raise pt.error("ctrl_limit", f"{n} numbers > 0 (N·m)")
         plant = dataclasses.replace(plant, ctrl_limit=tuple(limit.tolist()))
+    if plant.timestep < MIN_TIMESTEP:
+        raise pt.error("timestep", f"a step of at least {MIN_TIMESTEP:g} s, got "
+                       f"{plant.timestep:g}")
     pt.finish()
     _check_plant(plant, plant.kind, file, "")
     omega_max = _stiffest_frequency(params, file)
@@ -543,14 +555,15 @@ MAX_MASS_CONDITION = 1e12
 
 
 def _check_mass_matrix(params: RobotParams, file: str) -> None:
-    """Refuse links so light or short (against each other) that M(q = 0) is singular to
-    working precision: the plant and the laws could not solve for the accelerations."""
+    """Refuse links so heavy, light or short (against each other) that M(q = 0) overflows or
+    is singular to working precision: the plant and the laws could not solve for q̈."""
     with np.errstate(all="ignore"):
-        eig = np.linalg.eigvalsh(dyn.mass_matrix(params, np.zeros(params.n)))
-    cond = eig[-1] / eig[0] if eig[0] > 0 and np.isfinite(eig[-1]) else math.inf
-    if not cond <= MAX_MASS_CONDITION:
         about = params.mass * params.com**2 + params.inertia  # each link about its joint
-        i = int(np.argmin(about))
+        M = dyn.mass_matrix(params, np.zeros(params.n))
+        eig = np.linalg.eigvalsh(M) if np.all(np.isfinite(M)) else np.array([0.0, math.inf])
+        cond = eig[-1] / eig[0] if eig[0] > 0 and np.isfinite(eig[-1]) else math.inf
+    if not cond <= MAX_MASS_CONDITION:
+        i = int(np.argmin(about)) if np.all(np.isfinite(about)) else int(np.argmax(about))
         raise ScenarioError(
             f"{file}: robot.mass, robot.length: expected links whose inertia matrix M(q = 0) "
             f"is invertible to working precision (condition number <= {MAX_MASS_CONDITION:g}),"
@@ -560,8 +573,18 @@ def _check_mass_matrix(params: RobotParams, file: str) -> None:
 def _check_mujoco(scen: Scenario, file: str) -> None:
     """Compile the scenario's MJCF (kept for its run) and refuse an arm MuJoCo will not build,
     e.g. a body whose mass or inertia is below mjMINVAL (1e-15)."""
+    import logging
+
     import mujoco
 
+    warned: list[str] = []
+
+    def collect(record: logging.LogRecord) -> bool:  # MuJoCo's warnings, via dm_control
+        warned.append(record.getMessage())
+        return False  # not printed: they become the error below
+
+    log = logging.getLogger("absl")
+    log.addFilter(collect)
     try:
         mujoco.MjModel.from_xml_string(scen.mjcf_xml())
     except ValueError as exc:
@@ -574,6 +597,11 @@ def _check_mujoco(scen: Scenario, file: str) -> None:
         where = f" at body {element}" if element else ""
         raise ScenarioError(f"{file}: {keys}: expected an arm that MuJoCo can build, got "
                             f"{one_line(lines[0], 120)}{where}") from None
+    finally:
+        log.removeFilter(collect)
+    if warned:
+        raise ScenarioError(f"{file}: robot: expected an arm that MuJoCo builds without a "
+                            f"warning, got {one_line(warned[0], 160)}")
 
 
 def _stiffest_frequency(params: RobotParams, file: str) -> float:
@@ -621,11 +649,12 @@ def _check_duration(run: RunConfig, n: int, root: _Table) -> None:
                          f"({run.control_period:g} s), got {run.duration:g}")
     per_step = run_bytes_per_step(n)
     max_steps = MAX_RUN_BYTES // per_step
-    if round(run.duration / run.control_period) > max_steps:
-        raise root.error("run.duration", f"at most {max_steps * run.control_period:g} s "
+    ratio = run.duration / run.control_period  # the runner runs round(ratio) steps
+    if not ratio <= max_steps + 1 or round(ratio) > max_steps:
+        raise root.error("run.duration", f"at most {max_steps * run.control_period:.10g} s "
                          f"({max_steps} control steps: the runner keeps every step in memory, "
                          f"{per_step} B each for {n} links, {MAX_RUN_BYTES >> 30} GiB in all), "
-                         f"got {run.duration:g}")
+                         f"got {run.duration:.10g}")
 
 
 def _whole(ratio: float) -> bool:
