@@ -139,11 +139,20 @@ def test_links_too_light_for_float64_are_refused_naming_the_keys(capsys):
     assert message.endswith("got 1e+40; link 2 has m c² + I = 1e-40 kg·m²")
 
 
-def test_a_mass_matrix_at_the_condition_limit_is_accepted():
-    # One link: M = m l² (1 + 1e-12) is 1x1, condition number 1, however small m l² is.
-    scen = load_scenario(SCEN, overrides=["robot.preset='quanser_rotflex'"], controller={
-        "kind": "pd_gravity"})
-    assert scen.params.n == 1
+@pytest.mark.parametrize(("mu", "refused"), [(1e-11, False), (1e-13, True)])
+def test_the_condition_limit_of_m_is_1e12(capsys, mu, refused):
+    # Point masses 1 and mu at 1 m, aligned at q = 0: M = [[1 + 4 mu, 2 mu], [2 mu, mu]] (plus
+    # 1e-12 m l² each), det = mu, trace = 1 + 5 mu, so cond(M) = (1 + 9 mu)/mu, 1/mu to 1e-10.
+    # The analytic plant (MuJoCo refuses a body inertia of 1e-12 mu) and a step below 2/ω_max.
+    argv = ['plant.kind="analytic"', f"robot.mass=[1, {mu}]", "plant.timestep=5e-7",
+            "run.duration=1"]
+    if not refused:
+        assert cli.main(["validate", str(SCEN), *(f"--set={a}" for a in argv)]) == 0
+        return
+    assert _validate(capsys, *argv) == (
+        f"{SCEN}: robot.mass, robot.length: expected links whose inertia matrix M(q = 0) is "
+        "invertible to working precision (condition number <= 1e+12), got 1e+13; link 2 has "
+        "m c² + I = 1e-13 kg·m²")
 
 
 def test_a_rotor_inertia_whose_mode_overflows_is_refused(capsys):

@@ -118,18 +118,18 @@ def _cli(argv: list[str]) -> tuple[int, str]:
     to the stderr of the process, not to sys.stderr) is added to the stderr returned."""
     err, logged = io.StringIO(), []
 
-    def collect(record: logging.LogRecord) -> bool:
-        logged.append(f"{record.levelname}:{record.name}:{record.getMessage()}\n")
-        return False
+    class Collect(logging.Handler):  # a handler sees what fjmj's own filters let through
+        def emit(self, record: logging.LogRecord) -> None:
+            logged.append(f"{record.levelname}:{record.name}:{record.getMessage()}\n")
 
-    absl = logging.getLogger("absl")
-    absl.addFilter(collect)
+    absl, handler = logging.getLogger("absl"), Collect()
+    absl.addHandler(handler)
     try:
         with warnings.catch_warnings(), redirect_stderr(err), redirect_stdout(io.StringIO()):
             warnings.simplefilter("error", RuntimeWarning)
             code = cli.main(argv)
     finally:
-        absl.removeFilter(collect)
+        absl.removeHandler(handler)
     return code, err.getvalue() + "".join(logged)
 
 

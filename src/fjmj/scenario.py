@@ -524,8 +524,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
     mt.finish()
     root.finish()
     scen = Scenario(name=Path(source).stem, source=source, text=text, params=params,
-                    plant=plant,
-                    reference=reference, disturbances=tuple(joint_parts),
+                    plant=plant, reference=reference, disturbances=tuple(joint_parts),
                     tip_forces=tuple(tip_parts), constraints=constraints,
                     controller_kind=controller_kind, controller_spec=spec, gains=gains,
                     run=run, sensors=sensor_model, record=record, model_error=model_error,
