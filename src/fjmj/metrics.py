@@ -130,7 +130,16 @@ def compute(result: RunResult, params: RobotParams, *, settle: float,
         settle: s, start of the window for the "after settling" metrics.
         observer: False when the controller has no disturbance observer (a recorded d̂ = 0
             is then no estimate, and the observer metrics are missing).
+
+    A run whose states are finite but huge has metrics that overflow to inf (null in JSON),
+    without numpy warnings.
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _compute(result, params, settle=settle, observer=observer)
+
+
+def _compute(result: RunResult, params: RobotParams, *, settle: float,
+             observer: bool) -> Metrics:
     t = result["t"]
     z1 = tracking_error(result)
     late = t >= settle - 1e-9 * max(settle, 1.0)
