@@ -15,7 +15,9 @@ Crash safety: a block in a slot is complete before the writer hears of it. If th
 process dies (SIGKILL), the writer still writes every block it was handed, sees the pipe close,
 and leaves ``run.mcap.partial`` for ``fjmj recover`` (the unfinished .rrd is removed, as when
 the .rrd was written after the run). SIGINT and SIGTERM reach the writer too (the terminal
-signals the whole process group): it ignores them and finishes what the run tells it to.
+signals the whole process group): it ignores them (from its fork on) and finishes what the run
+tells it to. It writes each step once: a block handed over again (the run's process
+interrupted between sending it and noting that it did) is skipped.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ SLOTS = 3  # blocks that can wait for the writer before the loop waits for it
 #: cost); near the end of a run it sends every block, so that little is left for `close`.
 RRD_BATCH_STEPS = 4000
 ABORT_WAIT = 60.0  # s, how long `abort` waits for the writer before killing it
+_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 def available() -> bool:
@@ -135,6 +138,7 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                                    view_rate=rrd.view_rate)
             writers.append(rrd_writer)
         busy = 0.0
+        written = 0  # steps written so far: a block sent again is not written again
         while True:
             try:
                 message = conn.recv()
@@ -151,10 +155,15 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                 else:
                     _, start, block = message
                     rows = len(block["t"])
-                if mcap_writer is not None:
-                    mcap_writer.write_rows(block, start)
-                if rrd_writer is not None:
-                    rrd_writer.add(block, start)  # a copy: the slot is handed back below
+                if start < written:  # handed over again: only its new rows are written
+                    block = {key: arr[written - start:] for key, arr in block.items()}
+                    rows, start = max(0, start + rows - written), written
+                if rows > 0:
+                    if mcap_writer is not None:
+                        mcap_writer.write_rows(block, start)
+                    if rrd_writer is not None:
+                        rrd_writer.add(block, start)  # a copy: the slot is handed back below
+                    written = start + rows
                 if kind == "block":
                     conn.send(("free", slot))
                 # The .rrd is not crash-safe in any case: gather its blocks while the run
@@ -198,6 +207,7 @@ def _serve(conn, parent_end) -> None:
     parent_end.close()  # else the pipe would not close when the run's process dies
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)  # blocked by the fork: see _Writer
     memory = None
     while True:
         try:
@@ -222,13 +232,20 @@ class _Writer:
     def __init__(self) -> None:
         self.memory: mmap.mmap | None = None  # the slots' shared memory, as the writer has it
         self.conn, child = mp.Pipe()
-        with warnings.catch_warnings():
-            # Python >= 3.12 warns about fork in a threaded process; the writer uses no lock
-            # of another thread (numpy, zstandard, files; Rerun cleans up after a fork).
-            warnings.simplefilter("ignore", DeprecationWarning)
-            self.process = mp.get_context("fork").Process(target=_serve, name="fjmj-recorder",
-                                                          args=(child, self.conn))
-            self.process.start()
+        # SIGINT and SIGTERM stay blocked across the fork, until the writer ignores them (the
+        # run's handler must never run in the writer); here they are delivered after it.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        try:
+            with warnings.catch_warnings():
+                # Python >= 3.12 warns about fork in a threaded process; the writer uses no
+                # lock of another thread (numpy, zstandard, files; Rerun cleans up after a
+                # fork).
+                warnings.simplefilter("ignore", DeprecationWarning)
+                self.process = mp.get_context("fork").Process(
+                    target=_serve, name="fjmj-recorder", args=(child, self.conn))
+                self.process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         child.close()
 
     def stop(self, *, wait: float) -> None:
