@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -77,79 +79,120 @@ def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool
                engine: str | None = None) -> dict:
     """Run a scenario; write run.mcap, run.rrd, summary.json and figures/*.png into `out`.
 
+    `out` is claimed first (`outdir.claim`): checked, locked against a second run into it,
+    and emptied of an earlier run's outputs; summary.json is written last, so a folder with
+    summary.json holds one complete run. A run stopped by SIGINT or SIGTERM (under
+    `interrupts.handled`) before its loop started writes nothing (`interrupts.Interrupted`
+    is raised); once it runs, it is finished as ``interrupted``.
+
     summary.json says which engine ran and its timings (s): compile (the compiled loop's
     first compile or cache load, outside the loop), loop (the closed loop, with the
     recorder's per-block work: handing each block to the writer process, or writing it),
     recording (that work plus finishing the MCAP and the .rrd after the loop), figures and
     total.
+
+    Raises:
+        outdir.OutputError: `out` cannot be used (see `outdir.claim`).
+        interrupts.Interrupted: a signal before the loop started.
     """
     import time
 
     from tqdm import tqdm
 
-    from fjmj import metrics, plots
+    from fjmj import interrupts, metrics, outdir, plots
     from fjmj.recording.session import record_scenario, versions
     from fjmj.summary import run_summary, write_json
 
-    bar = tqdm(total=scen.run.duration, unit="sim s", disable=not show_progress,
-               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}, {postfix}]")
-    state = {"last": 0.0}
+    existed = Path(out).exists()
+    with outdir.claim(out) as folder:
+        try:
+            bar = tqdm(total=scen.run.duration, unit="sim s", disable=not show_progress,
+                       bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s "
+                                  "[{elapsed}<{remaining}, {postfix}]")
+            state = {"last": 0.0}
 
-    def progress(t: float) -> None:
-        bar.update(t - state["last"])
-        state["last"] = t
-        elapsed = bar.format_dict["elapsed"] or 1e-9
-        bar.set_postfix_str(f"RTF {t / elapsed:.2f}x")
+            def progress(t: float) -> None:
+                bar.update(t - state["last"])
+                state["last"] = t
+                elapsed = bar.format_dict["elapsed"] or 1e-9
+                bar.set_postfix_str(f"RTF {t / elapsed:.2f}x")
 
-    def notify(message: str) -> None:
-        if show_progress:
-            bar.write(message, file=sys.stderr)
+            def notify(message: str) -> None:
+                if show_progress:
+                    bar.write(message, file=sys.stderr)
 
-    began = time.perf_counter()
-    try:
-        recorded = record_scenario(scen, out, plant=plant, progress=progress, engine=engine,
-                                   notify=notify)
-    finally:
-        bar.close()
-    result = recorded.result
-    met = metrics.of_run(scen, result)
-    figures = []
-    figures_start = time.perf_counter()
-    if "figures" in scen.record.outputs:
-        figures = plots.plot_run(result, out / "figures", title=scen.name)
-    figures_time = time.perf_counter() - figures_start
-    outputs = {
-        "mcap": recorded.mcap.name if recorded.mcap else None,
-        "rrd": recorded.rrd.name if recorded.rrd else None,
-        "figures": [f"figures/{p.name}" for p in figures],
-    }
-    timings = {"compile": result.compile_time, "loop": result.wall_time,
-               "recording": recorded.block_time + recorded.record_time,
-               "recording_close": recorded.record_time, "figures": figures_time,
-               "total": time.perf_counter() - began}
-    data = run_summary(scen, result, met, versions=versions(), outputs=outputs, timings=timings)
-    write_json(out / "summary.json", data)
+            began = time.perf_counter()
+            try:
+                recorded = record_scenario(scen, folder, plant=plant, progress=progress,
+                                           engine=engine, notify=notify)
+            finally:
+                bar.close()
+        except interrupts.Interrupted:  # the loop never ran: nothing is kept
+            outdir.clear(folder)
+            if not existed:
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+            raise
+        result = recorded.result
+        met = metrics.of_run(scen, result)
+        figures = []
+        figures_start = time.perf_counter()
+        if "figures" in scen.record.outputs:
+            figures = plots.plot_run(result, folder / "figures", title=scen.name)
+        figures_time = time.perf_counter() - figures_start
+        outputs = {
+            "mcap": recorded.mcap.name if recorded.mcap else None,
+            "rrd": recorded.rrd.name if recorded.rrd else None,
+            "figures": [f"figures/{p.name}" for p in figures],
+        }
+        timings = {"compile": result.compile_time, "loop": result.wall_time,
+                   "recording": recorded.block_time + recorded.record_time,
+                   "recording_close": recorded.record_time, "figures": figures_time,
+                   "total": time.perf_counter() - began}
+        data = run_summary(scen, result, met, versions=versions(), outputs=outputs,
+                           timings=timings)
+        write_json(folder / "summary.json", data)
     return data
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """Run a scenario headless; exit 0 whatever the physical outcome (3 with --strict)."""
-    scen = _load(args.scenario, args.set, args.controller)
-    out = Path(args.out) if args.out else Path("runs") / scen.name
-    summary = run_to_dir(scen, out, plant=args.plant, show_progress=not args.quiet,
-                         engine=args.engine)
-    from fjmj.metrics import fmt
+    """Run a scenario headless; exit 0 whatever the physical outcome (3 with --strict).
 
-    met = summary["metrics"]
-    print(f"{scen.name} ({scen.controller_kind}, {summary['engine']} engine): "
-          f"{summary['status']}: {summary['message']}")
-    print(f"  RMS |z1| (t >= {met['settle']:g} s) {fmt(met['rms_z1_after_settle'], '.4g')} rad, "
-          f"max {fmt(met['max_abs_z1_after_settle'], '.4g')} rad, final |d - d̂| "
-          f"{fmt(met['observer_error_final'], '.4g')} N·m, max |u| "
-          f"{fmt(met['max_abs_u'], '.4g')} N·m, real-time factor {met['real_time_factor']:.2f}")
-    written = [name for name in (summary["outputs"]["mcap"], summary["outputs"]["rrd"]) if name]
-    written += ["summary.json"] + (["figures/"] if summary["outputs"]["figures"] else [])
-    print(f"  wrote {', '.join(str(out / w) for w in written)}")
+    SIGINT and SIGTERM end the run alike (`fjmj.interrupts`): the loop stops at its next step
+    boundary and every output is finished (summary.json says ``interrupted``; a signal that
+    comes while the outputs are finished, or a second one, is ignored); the exit code is then
+    130 after SIGINT and 143 after SIGTERM (128 + the signal's number), whatever the status.
+    A signal before the loop starts stops at once with the same code and writes nothing.
+    SIGKILL leaves ``run.mcap.partial`` in the output folder (no summary.json) for
+    ``fjmj recover``. A second run into a folder in use exits 2 (`outdir.claim`).
+    """
+    from fjmj import interrupts
+
+    with interrupts.handled() as stop:
+        try:
+            scen = _load(args.scenario, args.set, args.controller)
+            out = Path(args.out) if args.out else Path("runs") / scen.name
+            summary = run_to_dir(scen, out, plant=args.plant, show_progress=not args.quiet,
+                                 engine=args.engine)
+        finally:
+            interrupts.ignore_at_exit()  # registered after the writer's stop: runs first
+        from fjmj.metrics import fmt
+
+        met = summary["metrics"]
+        print(f"{scen.name} ({scen.controller_kind}, {summary['engine']} engine): "
+              f"{summary['status']}: {summary['message']}")
+        print(f"  RMS |z1| (t >= {met['settle']:g} s) "
+              f"{fmt(met['rms_z1_after_settle'], '.4g')} rad, "
+              f"max {fmt(met['max_abs_z1_after_settle'], '.4g')} rad, final |d - d̂| "
+              f"{fmt(met['observer_error_final'], '.4g')} N·m, max |u| "
+              f"{fmt(met['max_abs_u'], '.4g')} N·m, real-time factor "
+              f"{met['real_time_factor']:.2f}")
+        written = [name for name in (summary["outputs"]["mcap"], summary["outputs"]["rrd"])
+                   if name]
+        written += ["summary.json"] + (["figures/"] if summary["outputs"]["figures"] else [])
+        print(f"  wrote {', '.join(str(out / w) for w in written)}", flush=True)
+    if stop.signum is not None:
+        return 128 + stop.signum
     if args.strict and summary["status"] != "completed":
         return 3
     return 0
@@ -358,9 +401,12 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"fjmj {args.verb}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"fjmj {args.verb}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or (fjmj run) SIGTERM before the loop started
+        signum = getattr(exc, "signum", signal.SIGINT)
+        detail = f" by {exc} before the loop started; nothing was written" \
+            if args.verb == "run" and hasattr(exc, "signum") else ""
+        print(f"fjmj {args.verb}: interrupted{detail}", file=sys.stderr)
+        return 128 + signum
     except Exception as exc:  # an internal error: say so, exit 1
         print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         if os.environ.get("FJMJ_DEBUG"):

@@ -14,7 +14,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from fjmj import compiled
+from fjmj import compiled, interrupts
 from fjmj import kinematics as kin
 from fjmj.constraints import STATE_NAMES, Bounds, constrained_quantities, margins
 from fjmj.disturbances import tip_forces
@@ -29,7 +29,7 @@ class Status(StrEnum):
     COMPLETED = "completed"  # ran the whole duration
     CONSTRAINT_VIOLATED = "constraint_violated"  # a constrained state left its bounds
     DIVERGED = "diverged"  # non-finite state or control, or a MuJoCo warning
-    INTERRUPTED = "interrupted"  # stopped by the user (Ctrl-C)
+    INTERRUPTED = "interrupted"  # stopped by the user (Ctrl-C, SIGTERM)
 
 
 class ControllerError(UserError, ValueError):
@@ -234,11 +234,17 @@ Chunk = Callable[[int, int], tuple]
 
 def _drive(ctx: _Context, chunk: Chunk, progress, on_block, block: int, *, engine: str,
            compile_time: float) -> RunResult:
-    """Run the chunks of the whole grid, with the progress and block callbacks between them."""
+    """Run the chunks of the whole grid, with the progress and block callbacks between them.
+
+    Under `interrupts.handled` (``fjmj run``) a SIGINT or SIGTERM ends the run after the chunk
+    it came in (a step boundary) as ``interrupted``; a KeyboardInterrupt (Ctrl-C elsewhere)
+    ends it where it is raised, keeping the rows whose state was written.
+    """
     steps = ctx.steps
     report_every = max(1, steps // 100)
     status, message, violation = Status.COMPLETED, f"ran {ctx.duration:g} s", None
     recorded = flushed = 0  # samples written so far, samples handed to on_block
+    signalled = interrupts.defer()  # under `fjmj run`: signals now wait for a step boundary
     start = _time.perf_counter()
     try:
         while recorded < steps:
@@ -253,6 +259,11 @@ def _drive(ctx: _Context, chunk: Chunk, progress, on_block, block: int, *, engin
             if on_block is not None and recorded - flushed >= block:
                 on_block(ctx.arrays, flushed, recorded)
                 flushed = recorded
+            if signalled is not None and signalled.signum is not None and recorded < steps:
+                status = Status.INTERRUPTED  # a signal waited for this step boundary
+                message = (f"interrupted by {signalled.name} at "
+                           f"t = {recorded * ctx.control_period:.6g} s")
+                break
     except KeyboardInterrupt:
         status = Status.INTERRUPTED
         recorded = _recorded_rows(ctx)
