@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from fjmj.errors import UserError
+from fjmj.interrupts import Interrupted
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -401,12 +402,13 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"fjmj {args.verb}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as exc:  # Ctrl-C, or (fjmj run) SIGTERM before the loop started
-        signum = getattr(exc, "signum", signal.SIGINT)
-        detail = f" by {exc} before the loop started; nothing was written" \
-            if args.verb == "run" and hasattr(exc, "signum") else ""
-        print(f"fjmj {args.verb}: interrupted{detail}", file=sys.stderr)
-        return 128 + signum
+    except Interrupted as exc:  # fjmj run: SIGINT or SIGTERM before its loop started
+        print(f"fjmj {args.verb}: interrupted by {exc} before the loop started; nothing was "
+              "written", file=sys.stderr)
+        return 128 + exc.signum
+    except KeyboardInterrupt:
+        print(f"fjmj {args.verb}: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
     except Exception as exc:  # an internal error: say so, exit 1
         print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         if os.environ.get("FJMJ_DEBUG"):
