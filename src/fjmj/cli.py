@@ -198,6 +198,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     with interrupts.handled() as stop:
         try:
             scen = _load(args.scenario, args.set, args.controller)
+            if args.plant is not None:
+                scen.check_plant(args.plant)  # before the output folder is touched
             out = Path(args.out) if args.out else Path("runs") / scen.name
             summary = run_to_dir(scen, out, plant=args.plant, show_progress=not args.quiet,
                                  engine=args.engine)

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from fjmj import __version__, runner
-from fjmj.recording import background, columns, rerun_writer
+from fjmj.recording import background, columns
 from fjmj.recording.mcap_writer import McapRecorder
 from fjmj.runner import RunResult
 
@@ -148,6 +148,8 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
     block_time = recorder.block_time if recorder else 0.0
     rrd = None
     if wants_rrd:
+        from fjmj.recording import rerun_writer  # rerun-sdk costs ~0.5 s to import
+
         rrd = rerun_writer.write_rrd(result, scen.params, out / "run.rrd", name=scen.name,
                                      scenario_text=scen.text, view_rate=scen.record.view_rate)
     return RecordedRun(result=result, mcap=mcap, rrd=rrd,
