@@ -481,5 +481,27 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def entry() -> None:
+    """The ``fjmj`` console script (and ``python -m fjmj.cli``): `main`, then a quick exit.
+
+    After the exit handlers (the recording writer's stop, multiprocessing's and Ray's
+    finalizers) the process ends without the interpreter's teardown of its modules (numba,
+    LLVM, matplotlib: about 0.3 s of a 3 s `fjmj run`), unless a non-daemon thread is still
+    running, which a normal exit would wait for. Every file fjmj writes is closed by then.
+    """
+    import atexit
+    import threading
+
+    code = main()
+    others = [t for t in threading.enumerate()
+              if t is not threading.current_thread() and not t.daemon]
+    if others:
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

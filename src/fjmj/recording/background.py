@@ -214,8 +214,8 @@ def _serve(conn, parent_end) -> None:
             message = conn.recv()
         except (EOFError, OSError):
             return
-        if message[0] != "open":  # "quit"
-            return
+        if message[0] != "open":  # "quit": every file is closed (or aborted) by now
+            _exit_now()
         _, layout, rows, mcap, rrd, total_steps, new_memory = message
         if new_memory:
             fd = reduction.recv_handle(conn)
@@ -224,6 +224,15 @@ def _serve(conn, parent_end) -> None:
         going_on = _record(conn, _Slots(layout, rows, memory), mcap, rrd, total_steps)
         if not going_on:
             return
+
+
+def _exit_now() -> None:
+    """End the writer at once: its files are finished, and the interpreter's teardown (rerun's
+    exit hooks, module cleanup; some 0.2-0.3 s) would only keep the run's process waiting in
+    `_Writer.stop`."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 class _Writer:
