@@ -87,20 +87,49 @@ def test_round_trip_is_bit_exact(rich):
     assert np.any(result["y"] != result["x"]) and np.any(result["f_tip"] != 0)
 
 
+def _recomputed_u(rec, scen, k: int) -> np.ndarray:
+    """The paper law's u at step k of a recording, from the scenario `scen` and the recorded
+    y, reference, bounds and law state alone."""
+    a = rec.result.arrays
+    bounds = Bounds(a["lower"][k], a["upper"][k], a["d_lower"][k], a["d_upper"][k],
+                    a["dd_lower"][k], a["dd_upper"][k])
+    state = PaperState(gamma=a["diag/gamma"][k].copy(), z=a["diag/z_obs"][k].copy())
+    u, _, _ = paper_law(a["t"][k], a["y"][k], a["ref"][k], bounds, state, scen.gains,
+                        dyn.ChainModel.from_params(scen.controller_params()), rec.result.dt)
+    return u
+
+
 def test_every_step_u_is_recomputed_from_the_file_alone(rich):
     _, _result, path, _ = rich
     rec = load(path)
     scen = parse_scenario(__import__("tomllib").loads(rec.scenario_text), file="from-file")
-    gains = scen.gains
-    model = dyn.ChainModel.from_params(scen.params)
-    a = rec.result.arrays
     for k in range(0, rec.result.n_samples, 97):
-        bounds = Bounds(a["lower"][k], a["upper"][k], a["d_lower"][k], a["d_upper"][k],
-                        a["dd_lower"][k], a["dd_upper"][k])
-        state = PaperState(gamma=a["diag/gamma"][k].copy(), z=a["diag/z_obs"][k].copy())
-        u, _, _ = paper_law(a["t"][k], a["y"][k], a["ref"][k], bounds, state, gains, model,
-                            rec.result.dt)
-        assert np.array_equal(u, a["u"][k]), k
+        assert np.array_equal(_recomputed_u(rec, scen, k), rec.result["u"][k]), k
+
+
+def test_u_is_recomputed_from_a_recording_made_with_overrides(tmp_path):
+    """--set changes the law and the reference: the recording keeps the overrides (and
+    summary.json lists them), and the scenario rebuilt from the file recomputes every sampled
+    u bit for bit, while the recorded text without them does not."""
+    sets = ["controller.H=3.5", "reference.amplitude=0.2", "run.duration=1.5",
+            "record.outputs=['mcap']"]
+    out = tmp_path / "o"
+    args = ["run", str(SCEN), "--out", str(out), "--quiet"]
+    for assignment in sets:
+        args += ["--set", assignment]
+    assert cli.main(args) == 0
+    rec = load(out / "run.mcap")
+    assert rec.overrides == sets
+    assert json.loads((out / "summary.json").read_text())["overrides"] == sets
+    scen = rec.scenario()
+    assert scen.gains.H == 3.5 and scen.run.duration == 1.5
+    assert np.max(np.abs(rec.result["ref"][:, 0])) <= 0.2
+    for k in range(0, rec.result.n_samples, 97):
+        assert np.array_equal(_recomputed_u(rec, scen, k), rec.result["u"][k]), k
+    plain = parse_scenario(__import__("tomllib").loads(rec.scenario_text), file="text only")
+    assert plain.gains.H == 2.0
+    assert any(not np.array_equal(_recomputed_u(rec, plain, k), rec.result["u"][k])
+               for k in range(1, rec.result.n_samples, 97))
 
 
 def test_foxglove_topics_schemas_and_metadata(rich):

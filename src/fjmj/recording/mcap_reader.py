@@ -421,6 +421,31 @@ class Recording:
         return self.metadata.get("fjmj.scenario", {}).get("text", "")
 
     @property
+    def overrides(self) -> list[str]:
+        """The run's ``--set`` assignments, in order (applied on top of `scenario_text`)."""
+        return json.loads(self.metadata.get("fjmj.scenario", {}).get("overrides", "[]"))
+
+    @property
+    def controller_table(self) -> dict | None:
+        """The controller table that replaced the file's (a ``fjmj bench`` entry), or None."""
+        return json.loads(self.metadata.get("fjmj.scenario", {}).get("controller_table",
+                                                                     "null"))
+
+    def scenario(self):
+        """The scenario that was run: `scenario_text` with the run's overrides and controller
+        table (a plug-in controller is imported again by its ``module:factory``).
+
+        Raises:
+            ScenarioError: the recorded text no longer loads (e.g. a later fjmj refuses it).
+        """
+        from fjmj.scenario import loads
+
+        kind = self.metadata.get("fjmj.run", {}).get("controller", "")
+        plugin = kind if ":" in kind else None
+        return loads(self.scenario_text, file=f"{self.path} (recorded scenario)",
+                     overrides=self.overrides, controller=self.controller_table, plugin=plugin)
+
+    @property
     def name(self) -> str:
         """The scenario's name."""
         return self.metadata.get("fjmj.scenario", {}).get("name", self.path.stem)
