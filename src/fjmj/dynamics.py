@@ -221,16 +221,19 @@ def solve_spd_k(M, b):
 
 
 @kernel
-def direction_k(c, q):
-    """cos(phi) and sin(phi) of the absolute link angles, (..., n) each.
-
-    Rotates the relative sums psi = cumsum(q) by the exact (cos phi0, sin phi0), so that
-    G vanishes exactly at the hanging rest of the "down" convention.
-    """
-    psi = cumulative_k(q)
-    co = np.cos(psi)
-    si = np.sin(psi)
+def rotated_k(c, co, si):
+    """(cos φ, sin φ) from (cos ψ, sin ψ) of the relative sums ψ, numbers or arrays alike:
+    the rotation by the exact (cos φ0, sin φ0), so that G vanishes exactly at the hanging
+    rest of the "down" convention."""
     return c.cos0 * co - c.sin0 * si, c.sin0 * co + c.cos0 * si
+
+
+@kernel
+def direction_k(c, q):
+    """cos(phi) and sin(phi) of the absolute link angles, (..., n) each (`rotated_k` of the
+    relative sums psi = cumsum(q))."""
+    psi = cumulative_k(q)
+    return rotated_k(c, np.cos(psi), np.sin(psi))
 
 
 @kernel
@@ -305,9 +308,18 @@ def coriolis_k(c, q, dq):
 
 @kernel
 def gravity_k(c, q):
-    """G(q) = dV/dq, (..., n) (see `gravity_vector`)."""
-    cos_phi, _ = direction_k(c, q)
-    return reverse_cumulative_k(c.gravity * c.E * cos_phi)
+    """G(q) = dV/dq (n,) at one state q (n,) (see `gravity_vector`): G_j = Σ_{a≥j} g E_a cos φ_a,
+    summed from the last link."""
+    n = q.shape[0]
+    psi = cumulative_k(q)
+    G = np.empty(n)
+    acc = 0.0
+    for a in range(n - 1, -1, -1):
+        cos_phi, _ = rotated_k(c, np.cos(psi[a]), np.sin(psi[a]))
+        w = c.gravity * c.E[a] * cos_phi
+        acc = w if a == n - 1 else acc + w
+        G[a] = acc
+    return G
 
 
 @kernel
@@ -421,7 +433,7 @@ def coriolis_matrix(model: ChainModel | RobotParams, q: np.ndarray, dq: np.ndarr
 
 def gravity_vector(model: ChainModel | RobotParams, q: np.ndarray) -> np.ndarray:
     """Gravity torque G(q) = dV/dq, shape (..., n), in N·m."""
-    return gravity_k(_model(model).arrays, _f64(q))
+    return _per_state(gravity_k, _model(model).arrays, _f64(q))
 
 
 def potential_energy(model: ChainModel | RobotParams, q: np.ndarray) -> np.ndarray:
