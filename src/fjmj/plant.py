@@ -229,6 +229,7 @@ class AnalyticPlant:
         self._u = np.zeros(params.n)
         self._d = np.zeros(params.n)
         self._tip = np.zeros(params.n)  # N·m, J_tip^T F held over the control step
+        self._rk4 = None  # dynamics.rk4_stepper(), resolved at the first step
 
     @property
     def n(self) -> int:
@@ -256,8 +257,10 @@ class AnalyticPlant:
 
     def step(self, nstep: int = 1, *, forward: bool = True) -> None:
         d = self._d + self._tip
+        if self._rk4 is None:
+            self._rk4 = dyn.rk4_stepper()
         x = np.ascontiguousarray(self._x, dtype=np.float64)
-        self._x = dyn.rk4_stepper()(self.model.arrays, x, self._u, d, self.dt, int(nstep))
+        self._x = self._rk4(self.model.arrays, x, self._u, d, self.dt, int(nstep))
 
     def warnings(self) -> dict[str, int]:
         return {}
