@@ -19,6 +19,7 @@ from fjmj import dynamics as dyn
 from fjmj.constraints import Bounds
 from fjmj.controllers.paper import PaperState, paper_law
 from fjmj.recording import load, recover
+from fjmj.recording import messages as pb
 from fjmj.recording.mcap_reader import RecordingError
 from fjmj.recording.session import record_scenario
 from fjmj.scenario import load_scenario, parse_scenario
@@ -156,50 +157,41 @@ def test_foxglove_topics_schemas_and_metadata(rich):
         assert set(meta["fjmj.versions"]) == {"fjmj", "mujoco", "numpy", "python"}
         n = 2
         for _schema, channel, message in reader.iter_messages(topics=["/state", "/tf"]):
-            data = json.loads(message.data)
             ns = message.log_time
             k = round(ns / 1e6)
             if channel.topic == "/state":
-                assert data["timestamp"] == {"sec": ns // 10**9, "nsec": ns % 10**9}
-                assert data["q"] == result["x"][k, :n].tolist()
-                assert data["measured"]["q"] == result["y"][k, :n].tolist()
+                data = pb.State.FromString(message.data)
+                assert (data.timestamp.seconds, data.timestamp.nanos) == divmod(ns, 10**9)
+                assert list(data.q) == result["x"][k, :n].tolist()
+                assert list(data.measured.q) == result["y"][k, :n].tolist()
             else:
-                tf = data["transforms"][2]  # link_1 in link_0's frame, turned by q_2
-                assert tf["child_frame_id"] == "link_1" and tf["parent_frame_id"] == "link_0"
+                tf = pb.FrameTransforms.FromString(message.data).transforms[2]
+                # link_1 in link_0's frame, turned by q_2
+                assert tf.child_frame_id == "link_1" and tf.parent_frame_id == "link_0"
                 half = 0.5 * result["x"][k, 1]
-                assert tf["rotation"]["y"] == -np.sin(half)
-                assert tf["rotation"]["w"] == np.cos(half)
+                assert tf.rotation.y == -np.sin(half)
+                assert tf.rotation.w == np.cos(half)
 
 
-def test_every_json_message_matches_its_channel_schema(rich):
-    """Each JSON channel's first, middle and last message validates against the JSON schema
-    the file declares for it; the scene's frames are exactly the /tf children (chained to
-    world), and every Foxglove SceneEntity primitive list is present."""
-    import jsonschema
-
-    from fjmj.recording.foxglove import PRIMITIVES
-
+def test_scene_frames_are_the_tf_frames(rich):
+    """The scene's entities are frame-locked to exactly the /tf children, which chain to
+    world; every link and rotor has its primitives."""
     _, _, path, _ = rich
-    picked: dict[str, list] = {}
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages():
-            if channel.message_encoding == "json":
-                picked.setdefault(channel.topic, [json.loads(schema.data)]).append(
-                    json.loads(message.data))
-    assert set(picked) == {"/joint_states", "/tf", "/scene", "/state", "/reference",
-                           "/control", "/disturbance", "/constraints"}
-    for schema, *messages in picked.values():
-        for message in (messages[0], messages[len(messages) // 2], messages[-1]):
-            jsonschema.Draft202012Validator(schema).validate(message)
-    tf = picked["/tf"][1]["transforms"]
-    parents = {t["child_frame_id"]: t["parent_frame_id"] for t in tf}
+        reader = make_reader(f)
+        (tf_data,) = [m.data for _, _, m in reader.iter_messages(topics=["/tf"])][:1]
+        (scene_data,) = [m.data for _, _, m in reader.iter_messages(topics=["/scene"])]
+    parents = {t.child_frame_id: t.parent_frame_id
+               for t in pb.FrameTransforms.FromString(tf_data).transforms}
     for frame in parents:
         seen = frame
         while seen != "world":
             seen = parents[seen]
-    entities = picked["/scene"][1]["entities"]
-    assert {e["frame_id"] for e in entities} == set(parents)
-    assert all(set(PRIMITIVES) <= set(e) for e in entities)
+    entities = pb.SceneUpdate.FromString(scene_data).entities
+    assert {e.frame_id for e in entities} == set(parents) == {
+        "link_0", "link_1", "rotor_0", "rotor_1"}
+    assert all(e.frame_locked and len(e.cylinders) == 1 for e in entities)
+    assert [len(e.spheres) + len(e.cubes) for e in entities] == [1, 1, 1, 1]
 
 
 def test_each_block_is_on_disk_when_its_callback_returns(rich):
@@ -303,22 +295,23 @@ def test_foxglove_frames_compose_to_the_arm_kinematics(rich):
     scen, result, path, _ = rich
     u = mjcf.link_direction(scen.params)
     with open(path, "rb") as f:
-        messages = [(m.log_time, json.loads(m.data)) for _, _, m in
+        messages = [(m.log_time, pb.FrameTransforms.FromString(m.data)) for _, _, m in
                     make_reader(f).iter_messages(topics=["/tf"])]
     for ns, msg in messages[::25]:
         k = round(ns / 1e6)
         frames = {"world": (np.zeros(3), {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0})}
-        for tf in msg["transforms"]:  # parents come before children
-            p_pos, p_rot = frames[tf["parent_frame_id"]]
-            t = np.array([tf["translation"][a] for a in "xyz"])
+        for tf in msg.transforms:  # parents come before children
+            p_pos, p_rot = frames[tf.parent_frame_id]
+            t = np.array([getattr(tf.translation, a) for a in "xyz"])
             pos = p_pos + _rotate(p_rot, t)
             # compose rotations: world_R_child = world_R_parent * parent_R_child
-            a, b = p_rot, tf["rotation"]
+            a = p_rot
+            b = {c: getattr(tf.rotation, c) for c in "xyzw"}
             rot = {"w": a["w"] * b["w"] - a["x"] * b["x"] - a["y"] * b["y"] - a["z"] * b["z"],
                    "x": a["w"] * b["x"] + a["x"] * b["w"] + a["y"] * b["z"] - a["z"] * b["y"],
                    "y": a["w"] * b["y"] - a["x"] * b["z"] + a["y"] * b["w"] + a["z"] * b["x"],
                    "z": a["w"] * b["z"] + a["x"] * b["y"] - a["y"] * b["x"] + a["z"] * b["w"]}
-            frames[tf["child_frame_id"]] = (pos, rot)
+            frames[tf.child_frame_id] = (pos, rot)
         joints = kin.joint_positions(scen.params, result["x"][k, :2])
         for i in range(2):
             pos, rot = frames[f"link_{i}"]
@@ -341,12 +334,16 @@ def _layout(scen):
                          ctrl.diagnostic_units())
 
 
-def _both(scen, tmp_path, arrays, blocks, *, display_rate=100.0, view_rate=50.0):
-    """The same blocks through McapRecorder and the reference recorder: both files' bytes."""
+def _both(scen, tmp_path, monkeypatch, arrays, blocks, *, display_rate=100.0, view_rate=50.0):
+    """The same blocks through McapRecorder and the reference recorder: both files' bytes
+    (McapRecorder compressing at mcap.Writer's zstd level)."""
+    from fjmj.recording import mcap_writer
     from fjmj.recording.mcap_writer import McapRecorder
     from fjmj.recording.session import metadata
 
     from .recording_reference import ReferenceRecorder
+
+    monkeypatch.setattr(mcap_writer, "ZSTD_LEVEL", 3)
 
     kw = dict(params=scen.params, layout=_layout(scen), control_period=scen.run.control_period,
               display_rate=display_rate, view_rate=view_rate,
@@ -361,9 +358,9 @@ def _both(scen, tmp_path, arrays, blocks, *, display_rate=100.0, view_rate=50.0)
     return fast.close(outcome).read_bytes(), slow.close(outcome).read_bytes()
 
 
-def test_bulk_recorder_writes_the_reference_bytes(rich, tmp_path):
-    """Every byte of the file (JSON messages, records, chunks, indexes, summary) equals the
-    per-message recorder's, with non-finite values (null), -0.0 and uneven blocks."""
+def test_bulk_recorder_writes_the_reference_bytes(rich, tmp_path, monkeypatch):
+    """Every byte of the file (protobuf messages, records, chunks, indexes, summary) equals the
+    per-message recorder's, with non-finite values, -0.0 and uneven blocks."""
     scen, result, _, _ = rich
     arrays = {k: v.copy() for k, v in result.arrays.items()}
     arrays["u"][-1] = np.nan  # as at a step where a run stopped
@@ -372,13 +369,14 @@ def test_bulk_recorder_writes_the_reference_bytes(rich, tmp_path):
     arrays["d"][40] = -0.0
     arrays["margin"][50, 2, 1] = -np.inf
     blocks = [(0, 1000), (1000, 1003), (1003, 1999), (1999, 2000), (2000, 2500)]
-    fast, slow = _both(scen, tmp_path, arrays, blocks)
+    fast, slow = _both(scen, tmp_path, monkeypatch, arrays, blocks)
     assert fast == slow
 
 
-def test_bulk_json_equals_json_dumps_for_any_float(tmp_path):
-    """A 3-link arm without an observer, random floats of every magnitude and kind, other
-    display and view rates: the same bytes as json.dumps of the documented dicts."""
+def test_bulk_messages_equal_the_protobuf_classes_for_any_float(tmp_path, monkeypatch):
+    """A 3-link arm without an observer, random floats of every magnitude and kind (NaN,
+    ±inf, ±0.0, subnormals), other display and view rates: the same bytes as
+    SerializeToString of the messages built with the classes."""
     from fjmj import runner
 
     scen = load_scenario(ROOT / "scenarios" / "suite" / "arm3.toml",
@@ -398,8 +396,8 @@ def test_bulk_json_equals_json_dumps_for_any_float(tmp_path):
         pick = rng.random(arr.shape) < 0.1
         values[pick] = rng.choice(special, size=int(pick.sum()))
         arr[...] = values
-    fast, slow = _both(scen, tmp_path, arrays, [(0, 137), (137, 400)], display_rate=250.0,
-                       view_rate=125.0)
+    fast, slow = _both(scen, tmp_path, monkeypatch, arrays, [(0, 137), (137, 400)],
+                       display_rate=250.0, view_rate=125.0)
     assert fast == slow
 
 

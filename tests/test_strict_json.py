@@ -1,7 +1,8 @@
 """Strict JSON everywhere (issue 10): every .json and .jsonl file that `fjmj run`, `fjmj bench`
-and `fjmj sweep` write, and every JSON message of a run's MCAP, parses with a parser that
-refuses NaN and Infinity, also for runs that diverge or leave their bounds at once (whose
-metrics after the settle time do not exist and must be null)."""
+and `fjmj sweep` write, and every JSON schema and metadata value of a run's MCAP (its messages
+are protobuf, or the binary block channel), parses with a parser that refuses NaN and
+Infinity, also for runs that diverge or leave their bounds at once (whose metrics after the
+settle time do not exist and must be null)."""
 
 import json
 from pathlib import Path
@@ -52,11 +53,17 @@ def _parse_all(folder: Path) -> dict[Path, list]:
 
 
 def _mcap_json(path: Path) -> tuple[int, int]:
-    """Parse strictly every JSON-encoded message of an MCAP, and every metadata value that is
-    a JSON object or array; how many of each there were."""
+    """Parse strictly every JSON schema and JSON-encoded message of an MCAP, and every metadata
+    value that is a JSON object or array; how many JSON schemas and messages, and how many
+    values, there were."""
     messages = values = 0
     with open(path, "rb") as f:
         reader = make_reader(f)
+        summary = reader.get_summary()
+        for schema in summary.schemas.values():
+            if schema.encoding == "jsonschema":
+                strict_loads(schema.data)
+                messages += 1
         for _, channel, message in reader.iter_messages():
             if channel.message_encoding == "json":
                 strict_loads(message.data)
@@ -83,7 +90,7 @@ def test_run_summaries_and_mcap_messages_are_strict_json(tmp_path, capsys):
             assert summary["metrics"]["rms_z1_after_settle"] is None
             assert summary["metrics"]["max_abs_u"] is None
         messages, values = _mcap_json(out / "run.mcap")
-        assert messages >= 8  # 8 JSON topics, each with at least its sample at t = 0
+        assert messages >= 1  # at least the block channel's schema
         assert values >= 2  # at least the robot's params and the overrides
     capsys.readouterr()
 

@@ -53,11 +53,14 @@ class ChunkedWriter:
     Messages go into the open chunk; `flush` closes it (compressed, followed by its message
     indexes) and flushes the stream, so everything written so far is readable. A chunk also
     closes by itself once it exceeds `chunk_size` bytes, as with ``mcap.Writer``.
+    `zstd_level` is the chunks' compression level (3, the default, is what ``mcap.Writer``
+    uses: the same calls then give the same bytes).
     """
 
-    def __init__(self, stream: IO[bytes], *, chunk_size: int) -> None:
+    def __init__(self, stream: IO[bytes], *, chunk_size: int, zstd_level: int = 3) -> None:
         self._stream = stream
         self._chunk_size = chunk_size
+        self._compressor = zstandard.ZstdCompressor(level=zstd_level)
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._chunk_indexes: list[ChunkIndex] = []
@@ -197,7 +200,7 @@ class ChunkedWriter:
             return
         self._chunks += 1
         data = b"".join(self._parts)
-        compressed = zstandard.compress(data)
+        compressed = self._compressor.compress(data)
         # The Chunk record (as mcap.records.Chunk writes it), without copying the data.
         head = _CHUNK_HEAD.pack(int(Opcode.CHUNK), _CHUNK_HEAD.size - 9 + len(compressed),
                                 self._chunk_start, self._chunk_end, len(data),

@@ -1,4 +1,5 @@
-"""Crash-safe MCAP recorder: Foxglove schemas, display-rate JSON, a lossless full-rate block log.
+"""Crash-safe MCAP recorder: Foxglove's protobuf messages, fjmj's display messages, a lossless
+full-rate block log.
 
 The recorder is the runner's ``on_block`` callback: once per block of control steps (one
 simulated second by default) it writes that block and flushes a finished zstd chunk to the
@@ -17,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from fjmj.params import RobotParams
-from fjmj.recording import columns, foxglove, json_blocks
+from fjmj.recording import columns, foxglove, proto_blocks
+from fjmj.recording import messages as pb
 from fjmj.recording.mcap_file import ChunkedWriter
 
 BLOCK_TOPIC = "/full_rate"
@@ -25,6 +27,7 @@ BLOCK_SCHEMA = "fjmj.ColumnBlock"
 BLOCK_ENCODING = "fjmj.f64le-columns"  # custom: header + column-major float64 (see schema)
 BLOCK_HEADER = struct.Struct("<QII")  # first step index, rows, columns
 CHUNK_SIZE = 64 * 1024 * 1024  # bytes; large, so chunks end only where the recorder flushes
+ZSTD_LEVEL = 1  # float64 columns: level 1 writes 2 % more bytes than 3 for less CPU
 PARTIAL_SUFFIX = ".partial"
 
 
@@ -46,28 +49,11 @@ def block_schema(layout: list[columns.ArraySpec]) -> dict:
     }
 
 
-def _json_schema(title: str, fields: dict[str, str]) -> dict:
-    props = {k: {"description": v} for k, v in fields.items()}
-    props["timestamp"] = foxglove.TIME
-    return {"title": title, "type": "object", "properties": props, "required": list(props)}
-
-
-STATE_FIELDS = {"q": "link angles, rad", "dq": "link velocities, rad/s",
-                "theta": "rotor angles, rad", "dtheta": "rotor velocities, rad/s",
-                "measured": "the same four as the controller saw them (sensor model)"}
-JSON_CHANNELS = {
-    "/state": _json_schema("fjmj.State", STATE_FIELDS),
-    "/reference": _json_schema("fjmj.Reference", {
-        "x_d": "rad", "dx_d": "rad/s", "ddx_d": "rad/s^2", "d3x_d": "rad/s^3",
-        "d4x_d": "rad/s^4"}),
-    "/control": _json_schema("fjmj.Control", {"u": "motor torques, N·m"}),
-    "/disturbance": _json_schema("fjmj.Disturbance", {
-        "d": "true joint-space disturbance, N·m", "d_hat": "observer estimate, N·m",
-        "f_tip": "Cartesian force at each link tip (n x 3), N"}),
-    "/constraints": _json_schema("fjmj.Constraints", {
-        name: "value, min = -F_j1, max = F_j2, margin (per joint; units of the state)"
-        for name in ("z1", "x2", "x3", "x4")}),
-}
+#: The message class of every topic but the block channel (all protobuf).
+PROTO_CHANNELS = {"/state": pb.State, "/reference": pb.Reference, "/control": pb.Control,
+                  "/disturbance": pb.Disturbance, "/constraints": pb.Constraints,
+                  "/joint_states": pb.JointStates, "/tf": pb.FrameTransforms,
+                  "/scene": pb.SceneUpdate}
 
 
 class McapRecorder:
@@ -87,32 +73,31 @@ class McapRecorder:
         self.dt_ns = round(control_period * 1e9)
         self.display_stride = max(1, round(1.0 / (display_rate * control_period)))
         self.view_stride = max(1, round(1.0 / (view_rate * control_period)))
-        self.encoder = json_blocks.BlockEncoder(
-            params, has_d_hat=any(s.key == "diag/d_hat" for s in layout))
+        self.encoder = proto_blocks.BlockEncoder(
+            params, has_d_hat=any(s.key == "diag/d_hat" for s in layout),
+            control_period=control_period)
         self._blocks = 0  # block messages written
         self.block_time = 0.0  # s, wall time spent in write_block
         self._file = open(self.partial, "wb")
-        self.writer = ChunkedWriter(self._file, chunk_size=CHUNK_SIZE)
+        self.writer = ChunkedWriter(self._file, chunk_size=CHUNK_SIZE, zstd_level=ZSTD_LEVEL)
         self.writer.start(profile="", library="fjmj")
         for name, data in metadata.items():
             self.writer.add_metadata(name, data)
-        self.block_channel = self._channel(BLOCK_TOPIC, block_schema(layout), BLOCK_ENCODING)
-        json_channels = {topic: self._channel(topic, schema, "json")
-                         for topic, schema in JSON_CHANNELS.items()}
-        joint_channel = self._channel("/joint_states", foxglove.JOINT_STATES, "json")
-        self.tf_channel = self._channel("/tf", foxglove.FRAME_TRANSFORMS, "json")
-        scene = self._channel("/scene", foxglove.SCENE_UPDATE, "json")
-        topics = {**json_channels, "/joint_states": joint_channel}
-        self.display_channels = np.array([topics[t] for t in json_blocks.DISPLAY_TOPICS])
-        self.writer.add_message(scene, log_time=0, publish_time=0,
-                                data=json.dumps(foxglove.arm_scene(params),
-                                                separators=(",", ":")).encode())
+        sid = self.writer.register_schema(BLOCK_SCHEMA, "jsonschema", json.dumps(
+            block_schema(layout), separators=(",", ":")).encode())
+        self.block_channel = self.writer.register_channel(BLOCK_TOPIC, BLOCK_ENCODING, sid)
+        topics = {topic: self._channel(topic, cls) for topic, cls in PROTO_CHANNELS.items()}
+        self.display_channels = np.array([topics[t] for t in proto_blocks.DISPLAY_TOPICS])
+        self.tf_channel = topics["/tf"]
+        self.writer.add_message(topics["/scene"], log_time=0, publish_time=0,
+                                data=foxglove.arm_scene(params).SerializeToString())
         self.writer.flush()
 
-    def _channel(self, topic: str, schema: dict, encoding: str) -> int:
-        sid = self.writer.register_schema(schema["title"], "jsonschema",
-                                          foxglove.schema_bytes(schema))
-        return self.writer.register_channel(topic, encoding, sid)
+    def _channel(self, topic: str, cls: type) -> int:
+        """A protobuf channel, its schema the FileDescriptorSet of `cls` (once per class)."""
+        sid = self.writer.register_schema(cls.DESCRIPTOR.full_name, "protobuf",
+                                          pb.schema_data(cls))
+        return self.writer.register_channel(topic, "protobuf", sid)
 
     def write_block(self, arrays: dict[str, np.ndarray], start: int, stop: int) -> None:
         """Write rows start..stop-1 (full rate, display rate, view rate) and flush them."""
@@ -129,8 +114,8 @@ class McapRecorder:
         display = self._rows(start, start + rows, self.display_stride)
         view = self._rows(start, start + rows, self.view_stride)
         display_ns, view_ns = display * self.dt_ns, view * self.dt_ns
-        messages = [payload, *self.encoder.display(block, display - start, display_ns),
-                    *self.encoder.view(block, view - start, view_ns)]
+        messages = [payload, *self.encoder.display(block, start, display, display_ns),
+                    *self.encoder.view(block, start, view, view_ns)]
         per_row = len(self.display_channels)
         channels = np.concatenate([[self.block_channel], np.tile(self.display_channels,
                                                                  display.size),
