@@ -124,6 +124,27 @@ def panels_of(shapes: dict[str, tuple[int, ...]], n: int) -> list[_Panel]:
     return out
 
 
+class _KeyLog(dict):
+    """A dict that notes which keys are read."""
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        self.read: set[str] = set()
+
+    def __getitem__(self, key: str):
+        self.read.add(key)
+        return super().__getitem__(key)
+
+
+def keys_used(panels: list[_Panel], shapes: dict[str, tuple[int, ...]]) -> set[str]:
+    """The arrays the panels read (by calling them on one row of zeros), and what the 3D arm
+    and the time columns read."""
+    log = _KeyLog({key: np.zeros((1, *shape)) for key, shape in shapes.items()})
+    for panel in panels:
+        panel.values(log)
+    return log.read | {"t", "x", "d", "f_tip"}
+
+
 @functools.cache
 def _strip_type() -> pa.DataType:
     """The Arrow type of Rerun's LineStrip3D batch (a list of 3-float points per strip)."""
@@ -219,6 +240,7 @@ class RrdWriter:
         self.stride = max(1, round(1.0 / (view_rate * dt)))
         self.keep = max(2, round(TRAIL_SECONDS / dt))  # trail length, control steps
         self.panels = panels_of(shapes, params.n)
+        self._keys = keys_used(self.panels, shapes)  # what `add` keeps of a block
         self._tips = np.zeros((0, 3))  # the end effector at the last `keep` steps
         self._arm = False  # arm statics logged
         self.batch_steps = batch_steps
@@ -249,7 +271,8 @@ class RrdWriter:
         order."""
         if not self._waiting:
             self._waiting_start = start
-        self._waiting.append({key: np.array(arr) for key, arr in block.items()})
+        self._waiting.append({key: np.array(arr) for key, arr in block.items()
+                              if key in self._keys})
         self._waiting_steps += len(block["t"])
 
     def send(self, *, at_least: int = 0) -> None:
@@ -272,7 +295,7 @@ class RrdWriter:
             data = np.stack([np.asarray(v, dtype=np.float64) for v in panel.values(block)],
                             axis=1)  # (T, k)
             rec.send_columns(panel.entity, indexes=full, columns=rr.Scalars.columns(
-                scalars=data.reshape(-1)).partition([data.shape[1]] * data.shape[0]))
+                scalars=data.reshape(-1)).partition(np.full(count, data.shape[1], np.int32)))
         self._send_arm(block, start, steps)
 
     def _send_arm(self, block: dict, start: int, steps: np.ndarray) -> None:
