@@ -124,3 +124,62 @@ def test_non_finite_u_from_a_plugin_is_a_run_status(bad_plugins, tmp_path):
                      "badplug:nan_u", *SHORT]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "diverged" and "non-finite control" in summary["message"]
+
+
+def test_an_entry_point_installed_in_this_process_is_found_after_a_cached_lookup(
+        tmp_path, monkeypatch):
+    """`plugins.installed` keeps its result while no distribution changes; a package that
+    appears on sys.path, an entry_points.txt edited in place and a package removed are each
+    seen by the next lookup, exactly as `importlib.metadata.entry_points` sees them."""
+    from importlib.metadata import entry_points
+
+    from fjmj.controllers import plugins
+    from fjmj.scenario import ScenarioError
+
+    def fresh() -> dict:
+        return {ep.name: ep.value
+                for ep in entry_points(group=plugins.ENTRY_POINT_GROUP)}
+
+    over = ["run.duration=0.01", "controller.kind='example_pd'"]
+    with pytest.raises(ScenarioError, match="controller.kind: expected one of"):
+        load_scenario(SUITE_SCEN, overrides=over)  # not installed (and now cached)
+    assert "example_pd" not in plugins.installed()
+
+    monkeypatch.syspath_prepend(str(EXAMPLE))  # the module; the metadata comes next
+    site = tmp_path / "site"
+    info = site / "fjmj_example_controller-0.1.0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: fjmj-example-controller\n"
+                                   "Version: 0.1.0\n")
+    eps = info / "entry_points.txt"
+    eps.write_text("[fjmj.controllers]\nexample_pd = fjmj_example:make\n")
+    monkeypatch.syspath_prepend(str(site))
+    assert {k: v.value for k, v in plugins.installed().items()} == fresh()
+    assert plugins.installed()["example_pd"].value == "fjmj_example:make"
+    assert load_scenario(SUITE_SCEN, overrides=over).controller_kind == "example_pd"
+
+    # Edited in place (same folder, same file): the new name replaces the old one.
+    eps.write_text("[fjmj.controllers]\nexample_pd_renamed = fjmj_example:make\n")
+    found = plugins.installed()
+    assert "example_pd_renamed" in found and "example_pd" not in found
+    assert {k: v.value for k, v in found.items()} == fresh()
+
+    # Removed: unknown again, with the loader's one-line error.
+    import shutil
+
+    shutil.rmtree(info)
+    assert "example_pd_renamed" not in plugins.installed()
+    with pytest.raises(ScenarioError, match="controller.kind: expected one of"):
+        load_scenario(SUITE_SCEN, overrides=["controller.kind='example_pd_renamed'"])
+
+
+def test_installed_is_cached_while_nothing_changes(monkeypatch):
+    """Two lookups with no distribution changed between them parse entry points once."""
+    from fjmj.controllers import plugins
+
+    calls = []
+    real = plugins.entry_points
+    monkeypatch.setattr(plugins, "entry_points", lambda **kw: calls.append(kw) or real(**kw))
+    monkeypatch.setattr(plugins, "_installed_cache", None)
+    first = plugins.installed()
+    assert plugins.installed() == first and len(calls) == 1

@@ -422,10 +422,10 @@ def _controller(table: _Table, n: int,
         kind, spec = plugin
         table.raw("kind")
     else:
-        known = plugins.known_kinds()
         kind = table.string("kind", "paper")
         spec = plugins.lookup(kind)
-        if spec is None:
+        if spec is None:  # a built-in kind never reads the installed entry points
+            known = plugins.known_kinds()
             raise table.error("kind", f"one of {', '.join(map(repr, known))}, got {brief(kind)}")
     if spec.gains is None:
         table.finish()

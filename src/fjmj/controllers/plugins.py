@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-from importlib.metadata import entry_points
+import os
+from importlib.metadata import PathDistribution, distributions, entry_points
 
 from fjmj.controllers import CONTROLLERS, Controller, ControllerSpec
 from fjmj.errors import UserError
@@ -57,9 +58,43 @@ def load_path(path: str) -> ControllerSpec:
     return as_spec(obj, f"--controller {path!r}")
 
 
+#: (signature, entry points by name) of the last `installed` call that could be cached.
+_installed_cache: tuple[tuple, dict[str, object]] | None = None
+
+
+def _signature() -> tuple | None:
+    """What `importlib.metadata.entry_points` reads, as cheap facts: every distribution it
+    finds (in its order: the stdlib lists sys.path's folders, a listing cached by folder
+    mtime) and the stat of each one's entry_points.txt (mtime in ns, size, inode; None when
+    absent). None when a distribution is not a folder on disk (it is then read every time).
+    """
+    sig = []
+    for dist in distributions():
+        path = getattr(dist, "_path", None)
+        if type(dist) is not PathDistribution or not isinstance(path, os.PathLike):
+            return None
+        try:
+            st = os.stat(os.path.join(path, "entry_points.txt"))
+            sig.append((os.fspath(path), st.st_mtime_ns, st.st_size, st.st_ino))
+        except OSError:
+            sig.append((os.fspath(path), None))
+    return tuple(sig)
+
+
 def installed() -> dict[str, object]:
-    """Entry points of the ``fjmj.controllers`` group, by name (not loaded)."""
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    """Entry points of the ``fjmj.controllers`` group, by name (not loaded).
+
+    `entry_points` parses the entry_points.txt of every installed distribution (about 3 ms
+    for a hundred); the result is kept while `_signature` is unchanged, so a package
+    installed, removed or edited later in this process (or a changed sys.path) is seen.
+    """
+    global _installed_cache
+    sig = _signature()
+    if sig is not None and _installed_cache is not None and _installed_cache[0] == sig:
+        return dict(_installed_cache[1])
+    found = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    _installed_cache = None if sig is None else (sig, found)
+    return dict(found)
 
 
 def known_kinds() -> list[str]:
