@@ -141,7 +141,7 @@ def test_an_entry_point_installed_in_this_process_is_found_after_a_cached_lookup
                 for ep in entry_points(group=plugins.ENTRY_POINT_GROUP)}
 
     over = ["run.duration=0.01", "controller.kind='example_pd'"]
-    with pytest.raises(ScenarioError, match="controller.kind: expected one of"):
+    with pytest.raises(ScenarioError, match=r"controller\.kind: expected one of"):
         load_scenario(SUITE_SCEN, overrides=over)  # not installed (and now cached)
     assert "example_pd" not in plugins.installed()
 
@@ -169,7 +169,7 @@ def test_an_entry_point_installed_in_this_process_is_found_after_a_cached_lookup
 
     shutil.rmtree(info)
     assert "example_pd_renamed" not in plugins.installed()
-    with pytest.raises(ScenarioError, match="controller.kind: expected one of"):
+    with pytest.raises(ScenarioError, match=r"controller\.kind: expected one of"):
         load_scenario(SUITE_SCEN, overrides=["controller.kind='example_pd_renamed'"])
 
 

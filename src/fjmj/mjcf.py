@@ -1,4 +1,8 @@
-"""RobotParams -> MJCF through dm_control.mjcf; the only place where MJCF names are made.
+"""RobotParams -> MJCF text; the only place where MJCF names are made.
+
+`to_xml_string` writes the text directly (about 0.12 ms for 2 links); `build_mjcf` builds the
+same model as a dm_control.mjcf element tree (about 6 ms with its serialisation), and is the reference the
+text must equal byte for byte (tests/test_mjcf.py compares them over random arms).
 
 Names (i = 0..n-1 is the paper's joint i+1): bodies ``link_{i}`` and ``rotor_{i}``, hinges
 ``link_joint_{i}`` and ``rotor_joint_{i}``, fixed tendon ``spring_{i}`` (length q_i - θ_i,
@@ -19,6 +23,7 @@ angle turns +x towards +z (counter-clockwise when viewed from -y).
 from __future__ import annotations
 
 import os
+import re
 
 # dm_control picks an OpenGL backend at import; fjmj never renders through it.
 os.environ.setdefault("MUJOCO_GL", "disable")
@@ -39,6 +44,8 @@ LINK_RADIUS = 0.04  # m, capsule radius used for display only
 ROTOR_RADIUS = 0.08  # m, cylinder radius used for display only
 ROTOR_HALF_LENGTH = 0.03  # m
 ROTOR_OFFSET_Y = -0.15  # m, rotors drawn in front of the arm (towards the -y viewer)
+LINK_RGBA = [0.2, 0.45, 0.8, 1.0]  # display colours of the link and rotor materials
+ROTOR_RGBA = [0.85, 0.4, 0.15, 1.0]
 
 DEFAULT_TIMESTEP = 1e-3  # s
 INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
@@ -89,8 +96,8 @@ def build_mjcf(
     root.visual.__getattr__("global").offwidth = 1280
     root.visual.__getattr__("global").offheight = 720
 
-    root.asset.add("material", name="link_mat", rgba=[0.2, 0.45, 0.8, 1.0])
-    root.asset.add("material", name="rotor_mat", rgba=[0.85, 0.4, 0.15, 1.0])
+    root.asset.add("material", name="link_mat", rgba=LINK_RGBA)
+    root.asset.add("material", name="rotor_mat", rgba=ROTOR_RGBA)
     root.worldbody.add("light", name="light", pos=[0, -3, 3], dir=[0, 1, -1])
     root.worldbody.add(
         "camera", name="front", pos=[0, -6, 0], xyaxes=[1, 0, 0, 0, 0, 1], mode="fixed"
@@ -221,12 +228,182 @@ def to_xml_string(
     ctrl_limit: np.ndarray | None = None,
     model_name: str | None = None,
 ) -> str:
-    """The MJCF text for `params`; deterministic, so committed models can be compared."""
-    root = build_mjcf(
-        params, timestep=timestep, integrator=integrator, ctrl_limit=ctrl_limit,
-        model_name=model_name,
-    )
-    return root.to_xml_string(precision=17)
+    """The MJCF text for `params`; deterministic, so committed models can be compared.
+
+    It is ``build_mjcf(...).to_xml_string(precision=17)`` (same arguments, same errors), written
+    without the element tree; a model name other than letters, digits, ``_``, ``.`` and ``-``
+    (which XML would escape) goes through dm_control itself.
+
+    Raises:
+        ValueError: as `build_mjcf`.
+    """
+    name = model_name or f"fj_{params.n}link_{params.rotor_placement}"
+    if not _PLAIN_NAME.fullmatch(name):
+        root = build_mjcf(params, timestep=timestep, integrator=integrator,
+                          ctrl_limit=ctrl_limit, model_name=model_name)
+        return root.to_xml_string(precision=17)
+    return _xml_text(params, timestep=timestep, integrator=integrator, ctrl_limit=ctrl_limit,
+                     name=name)
+
+
+#: Model names written as they are (nothing in them that XML escapes).
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9_.\-]+")
+
+
+def _num(value: float) -> str:
+    """A float as dm_control writes it at precision 17: ``np.savetxt`` applies ``%.17g``
+    with the % operator, so this does too."""
+    return "%.17g" % value  # noqa: UP031
+
+
+def _nums(values) -> str:
+    """Numbers separated by spaces, each as `_num`."""
+    return " ".join(["%.17g" % v for v in values])  # noqa: UP031
+
+
+class _El:
+    """One XML element: tag, (name, text) attributes in dm_control's schema order, children."""
+
+    __slots__ = ("attrs", "children", "tag")
+
+    def __init__(self, tag: str, attrs: str) -> None:
+        self.tag, self.attrs, self.children = tag, attrs, []
+
+    def add(self, tag: str, attrs: str) -> _El:
+        child = _El(tag, attrs)
+        self.children.append(child)
+        return child
+
+    def write(self, out: list[str], indent: str) -> None:
+        head = f"{indent}<{self.tag}{self.attrs}"
+        if not self.children:
+            out.append(head + "/>\n")
+            return
+        out.append(head + ">\n")
+        inner = indent + "  "
+        for child in self.children:
+            child.write(out, inner)
+        out.append(f"{indent}</{self.tag}>\n")
+
+
+#: The part of every model that does not depend on the robot, after <option>.
+_FIXED_HEAD = f"""  <visual>
+    <global offwidth="1280" offheight="720"/>
+  </visual>
+  <default>
+    <default class="/"/>
+  </default>
+  <asset>
+    <material name="link_mat" class="/" rgba="{_nums(LINK_RGBA)}"/>
+    <material name="rotor_mat" class="/" rgba="{_nums(ROTOR_RGBA)}"/>
+  </asset>
+"""
+
+
+def _xml_text(params: RobotParams, *, timestep: float, integrator: str,
+              ctrl_limit: np.ndarray | None, name: str) -> str:
+    """`build_mjcf`'s model as text: the same values (computed by the same expressions), in
+    the element and attribute order dm_control writes, each number as `_num`."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {integrator!r}")
+    if not (np.isfinite(timestep) and timestep > 0):
+        raise ValueError(f"timestep: expected a finite value > 0 s, got {timestep}")
+    n = params.n
+    gravity = _nums([0.0, 0.0, 0.0 - params.gravity])  # 0.0 - g: no "-0" when g = 0
+    world = _El("worldbody", "")
+    world.add("light", ' name="light" class="/" pos="0 -3 3" dir="0 1 -1"')
+    world.add("camera", ' name="front" class="/" pos="0 -6 0" xyaxes="1 0 0 0 0 1" mode="fixed"')
+
+    u = link_direction(params)
+    axis = ' type="hinge" axis="0 -1 0"'
+    links = []
+    parent = world
+    for i in range(n):
+        pos = [0.0, 0.0, 0.0] if i == 0 else _fmt(params.length[i - 1] * u)
+        body = parent.add("body", f' name="link_{i}" pos="{_nums(pos)}"')
+        body.add("joint", f' name="link_joint_{i}" class="/"{axis}'
+                          f' damping="{_num(float(params.link_damping[i]))}"')
+        inertia = _num(float(params.inertia[i]))
+        body.add("inertial", f' pos="{_nums(_fmt(params.com[i] * u))}"'
+                             f' mass="{_num(float(params.mass[i]))}"'
+                             f' diaginertia="{inertia} {inertia} {inertia}"')
+        tip = _nums(_fmt(params.length[i] * u))
+        body.add("geom", f' name="link_geom_{i}" class="/" type="capsule" contype="0"'
+                         f' conaffinity="0" size="{_num(LINK_RADIUS)}" material="link_mat"'
+                         f' mass="0" fromto="0 0 0 {tip}"')
+        body.add("site", f' name="tip_{i}" class="/" pos="{tip}" size="0.02"')
+        links.append(body)
+        parent = body
+
+    offset = np.array([0.0, ROTOR_OFFSET_Y, 0.0])
+    mark = (f' contype="0" conaffinity="0" size="{_nums([0.01, 0.005, 0.01])}" mass="0"'
+            f' pos="{_nums(_fmt(0.06 * u + [0, -0.035, 0]))}" rgba="1 1 1 1"')
+    cylinder = (f' type="cylinder" contype="0" conaffinity="0" size="{_num(ROTOR_RADIUS)}"'
+                f' material="rotor_mat" mass="0" fromto="0 {_num(-ROTOR_HALF_LENGTH)} 0 0'
+                f' {_num(ROTOR_HALF_LENGTH)} 0"')
+    for i in range(n):
+        J = float(params.rotor_inertia[i])
+        B = _num(float(params.rotor_damping[i]))
+        friction = float(params.rotor_frictionloss[i])
+        # Omitted when zero, so that the ideal models' MJCF stays byte-identical.
+        extra = f' frictionloss="{_num(friction)}"' if friction > 0.0 else ""
+        if params.rotor_placement == "reduced":
+            home = np.sum(params.length[:i]) * u
+            body = world.add("body", f' name="rotor_{i}" pos="{_nums(_fmt(home + offset))}"')
+            j_body = ROTOR_BODY_INERTIA_FRACTION * J
+            body.add("joint", f' name="rotor_joint_{i}" class="/"{axis}'
+                              f' armature="{_num(J - j_body)}" damping="{B}"{extra}')
+            jb = _num(j_body)
+            body.add("inertial", f' pos="0 0 0" mass="{_num(REDUCED_ROTOR_MASS)}"'
+                                 f' diaginertia="{jb} {jb} {jb}"')
+        else:
+            parent = world if i == 0 else links[i - 1]
+            pos = offset if i == 0 else params.length[i - 1] * u + offset
+            body = parent.add("body", f' name="rotor_{i}" pos="{_nums(_fmt(pos))}"')
+            body.add("joint", f' name="rotor_joint_{i}" class="/"{axis} damping="{B}"{extra}')
+            jj = _num(J)
+            body.add("inertial", f' pos="0 0 0" mass="{_num(float(params.rotor_mass[i]))}"'
+                                 f' diaginertia="{jj} {jj} {jj}"')
+        body.add("geom", f' name="rotor_geom_{i}" class="/"{cylinder}')
+        body.add("geom", f' name="rotor_mark_{i}" class="/" type="box"{mark}')
+
+    out = [f'<mujoco model="{name}">\n',
+           '  <compiler autolimits="true" angle="radian"/>\n',
+           f'  <option timestep="{_num(float(timestep))}" gravity="{gravity}"'
+           f' integrator="{integrator}">\n',
+           '    <flag contact="disable"/>\n',
+           '  </option>\n',
+           _FIXED_HEAD]
+    world.write(out, "  ")
+
+    out.append("  <tendon>\n")
+    for i in range(n):
+        K, K3 = float(params.stiffness[i]), float(params.stiffness_cubic[i])
+        # Polynomial stiffness "a b c" is a x + b x² + c x³; a scalar when K3 = 0 (unchanged MJCF).
+        stiffness = _nums([K, 0.0, K3]) if K3 > 0.0 else _num(K)
+        out.append(f'    <fixed name="spring_{i}" class="/" springlength="0"'
+                   f' stiffness="{stiffness}">\n'
+                   f'      <joint joint="link_joint_{i}" coef="1"/>\n'
+                   f'      <joint joint="rotor_joint_{i}" coef="-1"/>\n'
+                   '    </fixed>\n')
+    out.append("  </tendon>\n  <actuator>\n")
+    for i in range(n):
+        limit = ""
+        if ctrl_limit is not None:
+            lim = float(np.asarray(ctrl_limit, dtype=float)[i])
+            if not (np.isfinite(lim) and lim > 0):
+                raise ValueError(f"ctrl_limit[{i}]: expected a finite value > 0 N·m, got {lim}")
+            limit = f' ctrlrange="{_num(-lim)} {_num(lim)}"'
+        out.append(f'    <motor name="motor_{i}" class="/"{limit} gear="1"'
+                   f' joint="rotor_joint_{i}"/>\n')
+    out.append("  </actuator>\n  <sensor>\n")
+    for i in range(n):
+        out.append(f'    <jointpos name="q_{i}" joint="link_joint_{i}"/>\n'
+                   f'    <jointvel name="dq_{i}" joint="link_joint_{i}"/>\n'
+                   f'    <jointpos name="theta_{i}" joint="rotor_joint_{i}"/>\n'
+                   f'    <jointvel name="dtheta_{i}" joint="rotor_joint_{i}"/>\n')
+    out.append("  </sensor>\n</mujoco>\n")
+    return "".join(out)
 
 
 def committed_models() -> dict[str, str]:
