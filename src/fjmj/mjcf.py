@@ -1,8 +1,8 @@
 """RobotParams -> MJCF text; the only place where MJCF names are made.
 
 `to_xml_string` writes the text directly (about 0.12 ms for 2 links); `build_mjcf` builds the
-same model as a dm_control.mjcf element tree (about 6 ms with its serialisation), and is the reference the
-text must equal byte for byte (tests/test_mjcf.py compares them over random arms).
+same model as a dm_control.mjcf element tree (about 6 ms with its serialisation), and is the
+reference the text must equal byte for byte (tests/test_mjcf.py compares them over random arms).
 
 Names (i = 0..n-1 is the paper's joint i+1): bodies ``link_{i}`` and ``rotor_{i}``, hinges
 ``link_joint_{i}`` and ``rotor_joint_{i}``, fixed tendon ``spring_{i}`` (length q_i - θ_i,
