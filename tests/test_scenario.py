@@ -198,3 +198,39 @@ def test_a_preset_takes_per_joint_overrides():
     np.testing.assert_array_equal(s.params.mass, [1.0, 1.0])
     with pytest.raises(ScenarioError, match=r"robot.stiffness: expected 2 values"):
         load_scenario(SCEN, overrides=["robot.stiffness=[90.0, 1.0, 2.0]"])
+
+
+def _model_bytes(model) -> bytes:
+    """The compiled model as MuJoCo's binary MJB (every field of the MjModel)."""
+    import mujoco
+
+    buf = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return buf.tobytes()
+
+
+@pytest.mark.parametrize("name", ["paper_2link.toml", "suite/arm7.toml",
+                                  "suite/rotor_friction.toml", "suite/saturation.toml"])
+def test_the_first_plant_takes_the_model_the_loader_checked(name):
+    """Loading compiles the MJCF once to check it; the first MuJoCo plant takes that model
+    (no second compile), later plants compile their own, and every one equals a fresh
+    compile of `mjcf_xml()` field for field (MJB bytes)."""
+    import mujoco
+
+    scen = load_scenario(SCEN.parent / name)
+    checked = scen.__dict__["_checked_model"]
+    first, second = scen.build_plant(), scen.build_plant()
+    assert first.model is checked and second.model is not checked
+    assert "_checked_model" not in scen.__dict__
+    fresh = _model_bytes(mujoco.MjModel.from_xml_string(scen.mjcf_xml()))
+    assert _model_bytes(first.model) == fresh == _model_bytes(second.model)
+    # An analytic plant leaves it alone; a bench-style [controller] table keeps it.
+    analytic = load_scenario(SCEN.parent / name)
+    if not np.any(analytic.params.rotor_frictionloss):  # the analytic plant refuses friction
+        analytic.build_plant(kind="analytic")
+    assert "_checked_model" in analytic.__dict__
+    tabled = load_scenario(SCEN.parent / name, controller={"kind": "pd_gravity"})
+    assert tabled.controller_table == {"kind": "pd_gravity"}
+    kept = tabled.__dict__["_checked_model"]
+    plant = tabled.build_plant()
+    assert plant.model is kept and _model_bytes(plant.model) == fresh

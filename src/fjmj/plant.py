@@ -74,12 +74,16 @@ class MujocoPlant:
         integrator: str = "RK4",
         ctrl_limit: np.ndarray | None = None,
         xml: str | None = None,
+        model: mujoco.MjModel | None = None,
     ) -> None:
+        if model is not None and xml is None:
+            raise ValueError("model: give the MJCF text it was compiled from as xml too")
         self.params = params
         self.xml = xml or mjcf.to_xml_string(
             params, timestep=timestep, integrator=integrator, ctrl_limit=ctrl_limit
         )
-        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        # `model`, when given, was compiled from `xml` by the caller and is not shared.
+        self.model = model if model is not None else mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m, n = self.model, params.n
 
@@ -267,9 +271,11 @@ class AnalyticPlant:
 
 
 def make_plant(kind: str, params: RobotParams, *, timestep: float, integrator: str = "RK4",
-               ctrl_limit: np.ndarray | None = None, xml: str | None = None) -> Plant:
+               ctrl_limit: np.ndarray | None = None, xml: str | None = None,
+               model: mujoco.MjModel | None = None) -> Plant:
     """A plant of `kind` "mujoco" or "analytic" (`xml`: the MuJoCo plant's MJCF, if it was
-    generated already from the same arguments).
+    generated already from the same arguments; `model`: an MjModel compiled from `xml` that
+    no one else holds, if there is one).
 
     Raises:
         ValueError: unknown kind, a non-RK4 analytic plant, or an analytic plant for a robot with
@@ -277,7 +283,7 @@ def make_plant(kind: str, params: RobotParams, *, timestep: float, integrator: s
     """
     if kind == "mujoco":
         return MujocoPlant(params, timestep=timestep, integrator=integrator,
-                           ctrl_limit=ctrl_limit, xml=xml)
+                           ctrl_limit=ctrl_limit, xml=xml, model=model)
     if kind == "analytic":
         if integrator != "RK4":
             raise ValueError("plant: the analytic plant integrates with RK4 only")

@@ -145,9 +145,16 @@ class Scenario:
         self.check_plant(kind)
         limit = None if self.plant.ctrl_limit is None else np.array(self.plant.ctrl_limit)
         kind = kind or self.plant.kind
+        mujoco = kind == "mujoco"
         return make_plant(kind, self.params, timestep=self.plant.timestep,
                           integrator=self.plant.integrator, ctrl_limit=limit,
-                          xml=self.mjcf_xml() if kind == "mujoco" else None)
+                          xml=self.mjcf_xml() if mujoco else None,
+                          model=self._take_checked_model() if mujoco else None)
+
+    def _take_checked_model(self):
+        """The MjModel that `_check_mujoco` compiled from `mjcf_xml`, handed out once (the
+        first plant owns it; a later plant compiles its own), or None."""
+        return self.__dict__.pop("_checked_model", None)
 
     def simulate(self, *, plant: str | None = None, progress=None, on_block=None,
                  engine: str | None = None, notify=None):
@@ -187,8 +194,8 @@ class Scenario:
                              self.gains, f"controller {self.controller_kind!r}")
 
     def mjcf_xml(self) -> str:
-        """The MJCF of this scenario's robot and plant settings (generated once: dm_control
-        takes about 15 ms, and a recorded run needs it twice)."""
+        """The MJCF of this scenario's robot and plant settings (generated once: a recorded
+        run needs it twice)."""
         return self._mjcf_xml
 
     @functools.cached_property
@@ -585,7 +592,7 @@ def _check_mujoco(scen: Scenario, file: str) -> None:
     log = logging.getLogger("absl")
     log.addFilter(collect)
     try:
-        mujoco.MjModel.from_xml_string(scen.mjcf_xml())
+        model = mujoco.MjModel.from_xml_string(scen.mjcf_xml())
     except ValueError as exc:
         lines = str(exc).removeprefix("Error: ").splitlines() or ["(no message)"]
         element = next((line.split("'")[1] for line in lines[1:]
@@ -601,6 +608,8 @@ def _check_mujoco(scen: Scenario, file: str) -> None:
     if warned:
         raise ScenarioError(f"{file}: robot: expected an arm that MuJoCo builds without a "
                             f"warning, got {one_line(warned[0], 160)}")
+    # The run's plant takes this model instead of compiling the same text again.
+    object.__setattr__(scen, "_checked_model", model)
 
 
 def _stiffest_frequency(params: RobotParams, file: str) -> float:
@@ -838,5 +847,10 @@ def loads(text: str, *, file: str = "<scenario>", overrides: list[str] | tuple[s
     scen = parse_scenario(data, file=file, text=text, plugin=spec, overrides=tuple(overrides),
                           source=source)
     if controller is not None and plugin is None:
+        checked = scen
         scen = dataclasses.replace(scen, controller_table=dict(controller))
+        # Robot and plant are unchanged: keep the MJCF and its checked model.
+        for key in ("_mjcf_xml", "_checked_model"):
+            if key in checked.__dict__:
+                object.__setattr__(scen, key, checked.__dict__[key])
     return scen
