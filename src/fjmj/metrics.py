@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from fjmj import kinematics as kin
+from fjmj import dynamics as dyn
 from fjmj.params import RobotParams
 from fjmj.runner import RunResult, Status
 
@@ -94,30 +94,76 @@ def observer_error(result: RunResult) -> np.ndarray:
 
 
 def tip_error(result: RunResult, params: RobotParams) -> np.ndarray:
-    """(T,) m, distance between the last tip at q and at q = x_d."""
+    """(T,) m, distance between the last tip at q and at q = x_d.
+
+    The tip is `kinematics.joint_positions`' last row, summed link by link in its order
+    (x and z; y is 0), and the distance is `np.linalg.norm` of (dx, 0, dz), whose sum of
+    squares is dx² + dz² in any order; so the bits are those of the (T, n + 1, 3) version.
+    """
     n = params.n
-    tip = kin.joint_positions(params, result["x"][:, :n])[:, -1]
-    tip_d = kin.joint_positions(params, result["ref"][:, 0, :])[:, -1]
-    return np.linalg.norm(tip - tip_d, axis=-1)
+    c = dyn.ChainModel.from_params(params).arrays
+
+    def tip(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cos_phi, sin_phi = dyn.direction_k(c, np.asarray(q, dtype=np.float64))
+        x = np.zeros(q.shape[:-1])
+        z = np.zeros(q.shape[:-1])
+        for i in range(n):
+            x = x + c.length[i] * cos_phi[..., i]
+            z = z + c.length[i] * sin_phi[..., i]
+        return x, z
+
+    x, z = tip(result["x"][:, :n])
+    x_d, z_d = tip(result["ref"][:, 0, :])
+    dx, dz = x - x_d, z - z_d
+    return np.sqrt(dx * dx + dz * dz)
 
 
 def _finite_rows(a: np.ndarray) -> np.ndarray:
-    return a[np.all(np.isfinite(a), axis=-1)] if a.ndim > 1 else a[np.isfinite(a)]
+    """The rows of `a` (the elements, when 1-D) that are all finite, C-contiguous. When every
+    row is, `a` itself (made C-contiguous): the same values in the same layout as the copy."""
+    finite = np.isfinite(a)
+    if finite.all():
+        return np.ascontiguousarray(a)
+    return a[np.all(finite, axis=-1)] if a.ndim > 1 else a[finite]
+
+
+def _extreme(a: np.ndarray, reduce) -> float | None:
+    """`reduce` (np.max or np.min) over the finite elements of `a`, or None.
+
+    With every element finite it reduces `a` as it is (no copy): the extreme of finite
+    numbers is one value whichever order they are visited in, except that -0.0 and 0.0
+    tie, so a zero result is recomputed over the compacted copy, as when some are not.
+    """
+    if a.size and np.isfinite(a).all():
+        value = reduce(a)
+        if value != 0.0:
+            return float(value)
+    a = a[np.isfinite(a)]
+    return float(reduce(a)) if a.size else None
 
 
 def _max(a: np.ndarray) -> float | None:
-    a = a[np.isfinite(a)]
-    return float(a.max()) if a.size else None
+    return _extreme(a, np.max)
 
 
 def _min(a: np.ndarray) -> float | None:
-    a = a[np.isfinite(a)]
-    return float(a.min()) if a.size else None
+    return _extreme(a, np.min)
 
 
 def _rms(a: np.ndarray) -> float | None:
     a = _finite_rows(a)
     return float(np.sqrt(np.mean(a**2))) if a.size else None
+
+
+def _window(mask: np.ndarray) -> np.ndarray | slice:
+    """A mask over the time axis, as a slice when it is True from its first True sample to
+    the end (a window that ends the run, as on the time grid), else the mask itself: either
+    selects the same rows (the slice as a view, not a copy)."""
+    if mask.size and mask[-1]:
+        start = int(np.argmax(mask))  # the first True
+        if mask[start:].all():
+            return slice(start, None)
+    return mask
 
 
 def compute(result: RunResult, params: RobotParams, *, settle: float,
@@ -142,9 +188,9 @@ def _compute(result: RunResult, params: RobotParams, *, settle: float,
              observer: bool) -> Metrics:
     t = result["t"]
     z1 = tracking_error(result)
-    late = t >= settle - 1e-9 * max(settle, 1.0)
+    late = _window(t >= settle - 1e-9 * max(settle, 1.0))
     e = observer_error(result) if observer else np.full_like(result["d"], np.nan)
-    last = t >= (t[-1] - OBSERVER_WINDOW) if t.size else t.astype(bool)
+    last = _window(t >= (t[-1] - OBSERVER_WINDOW) if t.size else t.astype(bool))
     u = _finite_rows(result["u"])
     margin = result["margin"]
     min_margin = tuple(_min(margin[:, j]) for j in range(4))
