@@ -142,6 +142,17 @@ def _extreme(a: np.ndarray, reduce) -> float | None:
     return float(reduce(a)) if a.size else None
 
 
+def _min_margins(margin: np.ndarray) -> tuple[float | None, ...]:
+    """`_min` of each state block margin[:, j] (T, 4, n), the finiteness checked once for all
+    four."""
+    finite = margin.size and np.isfinite(margin).all()
+    out = []
+    for j in range(4):
+        value = margin[:, j].min() if finite else 0.0
+        out.append(float(value) if value != 0.0 else _min(margin[:, j]))  # see `_extreme`
+    return tuple(out)
+
+
 def _max(a: np.ndarray) -> float | None:
     return _extreme(a, np.max)
 
@@ -193,7 +204,7 @@ def _compute(result: RunResult, params: RobotParams, *, settle: float,
     last = _window(t >= (t[-1] - OBSERVER_WINDOW) if t.size else t.astype(bool))
     u = _finite_rows(result["u"])
     margin = result["margin"]
-    min_margin = tuple(_min(margin[:, j]) for j in range(4))
+    min_margin = _min_margins(margin)
     final_e = _finite_rows(e)
     tip = tip_error(result, params)[late]
     viol = result.violation
