@@ -145,11 +145,11 @@ class Scenario:
         self.check_plant(kind)
         limit = None if self.plant.ctrl_limit is None else np.array(self.plant.ctrl_limit)
         kind = kind or self.plant.kind
-        mujoco = kind == "mujoco"
+        on_mujoco = kind == "mujoco"
         return make_plant(kind, self.params, timestep=self.plant.timestep,
                           integrator=self.plant.integrator, ctrl_limit=limit,
-                          xml=self.mjcf_xml() if mujoco else None,
-                          model=self._take_checked_model() if mujoco else None)
+                          xml=self.mjcf_xml() if on_mujoco else None,
+                          model=self._take_checked_model() if on_mujoco else None)
 
     def _take_checked_model(self):
         """The MjModel that `_check_mujoco` compiled from `mjcf_xml`, handed out once (the
