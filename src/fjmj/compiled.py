@@ -27,10 +27,21 @@ from collections.abc import Callable
 _TWINS: dict[Callable, Callable] = {}
 
 
-def kernel(func: Callable) -> Callable:
-    """Mark `func` as a kernel (it is returned unchanged)."""
-    func.__fjmj_kernel__ = True
-    return func
+def kernel(func: Callable | None = None, *, inline: bool = False):
+    """Mark `func` as a kernel (it is returned unchanged); ``@kernel`` or ``@kernel(inline=True)``.
+
+    With `inline`, its compiled twin is inlined into the compiled kernels that call it
+    (numba's ``inline="always"``) instead of being called: a call of a separate numba function
+    costs far more than a small kernel's arithmetic (its arguments, a chain's dozen arrays
+    among them, are passed by value and reference-counted), so the small kernels of the
+    control step are inlined. Called from Python it is compiled as any other.
+    """
+    def mark(f: Callable) -> Callable:
+        f.__fjmj_kernel__ = True
+        f.__fjmj_inline__ = bool(inline)
+        return f
+
+    return mark if func is None else mark(func)
 
 
 def is_kernel(obj: object) -> bool:
@@ -103,7 +114,8 @@ def jit(func: Callable, *, bind: dict[str, Callable] | None = None) -> Callable:
     copy.__qualname__ = f"{func.__qualname__}_{source_key(func, bind)}"
     copy.__module__ = func.__module__
     copy.__doc__ = func.__doc__
-    twin = numba.njit(cache=True, error_model="numpy")(copy)
+    inline = "always" if getattr(func, "__fjmj_inline__", False) else "never"
+    twin = numba.njit(cache=True, error_model="numpy", inline=inline)(copy)
     names[func.__name__] = twin  # a kernel that calls itself calls its twin
     _TWINS[key] = twin
     return twin
@@ -116,7 +128,7 @@ def warm(call: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-@kernel
+@kernel(inline=True)
 def put_k(row, offset, a):
     """Copy the array `a` (C order) into row[offset:offset + a.size]; the next offset."""
     flat = a.ravel()

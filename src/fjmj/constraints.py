@@ -98,11 +98,10 @@ _FIELDS = ("lower", "upper", "d_lower", "d_upper", "dd_lower", "dd_upper")
 CONSTRAINTS = {"constant": ConstantBounds, "funnel": ExponentialFunnel}
 
 
-@kernel
-def constrained_quantities_k(x, x_d):
-    """(4, n): z1 = x1 - x_d, x2, x3, x4 from the state x (4n,) and reference x_d (n,)."""
+@kernel(inline=True)
+def constrained_quantities_into_k(x, x_d, out):
+    """`constrained_quantities_k` into out (4, n)."""
     n = x_d.shape[-1]
-    out = np.empty((4, n))
     for i in range(n):
         out[0, i] = x[i] - x_d[i]
     for j in range(1, 4):
@@ -112,14 +111,25 @@ def constrained_quantities_k(x, x_d):
 
 
 @kernel
-def margins_k(values, lower, upper):
-    """min(value + F_j1, F_j2 - value), (4, n) (see `margins`)."""
+def constrained_quantities_k(x, x_d):
+    """(4, n): z1 = x1 - x_d, x2, x3, x4 from the state x (4n,) and reference x_d (n,)."""
+    return constrained_quantities_into_k(x, x_d, np.empty((4, x_d.shape[-1])))
+
+
+@kernel(inline=True)
+def margins_into_k(values, lower, upper, out):
+    """min(value + F_j1, F_j2 - value) into out (4, n) (see `margins`)."""
     rows, n = values.shape
-    out = np.empty((rows, n))
     for j in range(rows):
         for i in range(n):
             out[j, i] = np.minimum(values[j, i] + lower[j, i], upper[j, i] - values[j, i])
     return out
+
+
+@kernel
+def margins_k(values, lower, upper):
+    """min(value + F_j1, F_j2 - value), (4, n) (see `margins`)."""
+    return margins_into_k(values, lower, upper, np.empty(values.shape))
 
 
 def constrained_quantities(x: np.ndarray, x_d: np.ndarray, n: int) -> np.ndarray:

@@ -164,15 +164,35 @@ def _per_state(kern, c: ChainArrays, *arrays: np.ndarray):
 # compiles (`fjmj.compiled`). The angle sums and directions also broadcast over leading batch
 # axes (kinematics uses that over a trajectory); M, C and what uses them take one state, as
 # scalar loops, and the public wrappers below loop over a batch (`_per_state`).
+#
+# A kernel whose result is an array has an `*_into_k` form that writes it (and its
+# temporaries) into arrays the caller passes: the formula lives there, and the returning
+# kernel allocates and calls it. A compiled step that keeps its arrays from one step to the
+# next makes no allocation (numba's allocator costs about 50-80 ns an array); every other
+# caller keeps the returning form.
+
+
+@kernel(inline=True)
+def cumulative_into_k(q, out):
+    """ψ_a = Σ_{m≤a} q_m over the last axis (a sequential cumulative sum) into `out`, q's shape.
+
+    One state (q (n,)) is summed on scalars; a batch on whole slices (the same sums).
+    """
+    if q.ndim == 1:
+        out[0] = q[0]
+        for a in range(1, q.shape[0]):
+            out[a] = out[a - 1] + q[a]
+        return out
+    out[...] = q
+    for a in range(1, q.shape[-1]):
+        out[..., a] = out[..., a - 1] + q[..., a]
+    return out
 
 
 @kernel
 def cumulative_k(q):
     """ψ_a = Σ_{m≤a} q_m over the last axis (a sequential cumulative sum)."""
-    out = q.copy()
-    for a in range(1, q.shape[-1]):
-        out[..., a] = out[..., a - 1] + q[..., a]
-    return out
+    return cumulative_into_k(q, np.empty(q.shape))
 
 
 @kernel
@@ -184,7 +204,7 @@ def reverse_cumulative_k(w):
     return out
 
 
-@kernel
+@kernel(inline=True)
 def matvec_k(A, v):
     """A v for A (n, m) and v (m,): each row summed in order from column 0."""
     n, m = A.shape
@@ -197,15 +217,14 @@ def matvec_k(A, v):
     return out
 
 
-@kernel
-def solve_spd_k(M, b):
-    """x = M⁻¹ b for a symmetric positive definite M (n, n) and b (n,).
-
-    Gaussian elimination without pivoting (backward stable for SPD matrices, like Cholesky).
-    """
+@kernel(inline=True)
+def solve_spd_into_k(M, b, A, x):
+    """x = M⁻¹ b (see `solve_spd_k`) into x (n,), with A (n, n) as scratch; returns x."""
     n = b.shape[0]
-    A = M.copy()
-    x = b.copy()
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = M[i, j]
+        x[i] = b[i]
     for k in range(n - 1):
         for i in range(k + 1, n):
             f = A[i, k] / A[k, k]
@@ -221,6 +240,16 @@ def solve_spd_k(M, b):
 
 
 @kernel
+def solve_spd_k(M, b):
+    """x = M⁻¹ b for a symmetric positive definite M (n, n) and b (n,).
+
+    Gaussian elimination without pivoting (backward stable for SPD matrices, like Cholesky).
+    """
+    n = b.shape[0]
+    return solve_spd_into_k(M, b, np.empty((n, n)), np.empty(n))
+
+
+@kernel(inline=True)
 def rotated_k(c, co, si):
     """(cos φ, sin φ) from (cos ψ, sin ψ) of the relative sums ψ, numbers or arrays alike:
     the rotation by the exact (cos φ0, sin φ0), so that G vanishes exactly at the hanging
@@ -236,7 +265,7 @@ def direction_k(c, q):
     return rotated_k(c, np.cos(psi), np.sin(psi))
 
 
-@kernel
+@kernel(inline=True)
 def suffix_sums_k(X):
     """Σ_{a≥j, b≥k} X_ab of X (n, n), in place: the rows summed from the end, then the columns."""
     n = X.shape[0]
@@ -249,18 +278,16 @@ def suffix_sums_k(X):
     return X
 
 
-@kernel
-def mass_matrix_k(c, q):
-    """M(q) (n, n) at one state q (n,), symmetric (see `mass_matrix`)."""
+@kernel(inline=True)
+def mass_matrix_into_k(c, q, psi, X, M):
+    """M(q) (see `mass_matrix_k`) into M (n, n), with psi (n,) and X (n, n) as scratch."""
     n = q.shape[0]
-    psi = cumulative_k(q)
-    X = np.empty((n, n))
+    cumulative_into_k(q, psi)
     for a in range(n):
         for b in range(n):
             X[a, b] = c.D[a, b] * np.cos(psi[a] - psi[b])
     suffix_sums_k(X)
     # + Σ I, then symmetrised exactly (the two suffix sums round differently on each side).
-    M = np.empty((n, n))
     for j in range(n):
         for k in range(n):
             M[j, k] = 0.5 * ((X[j, k] + c.inertia_sum[j, k]) + (X[k, j] + c.inertia_sum[k, j]))
@@ -268,16 +295,21 @@ def mass_matrix_k(c, q):
 
 
 @kernel
-def mass_matrix_derivative_k(c, q):
-    """dM/dq_m (n, n, n) indexed [m, j, k] at one state q (n,) (see `mass_matrix_derivative`)."""
+def mass_matrix_k(c, q):
+    """M(q) (n, n) at one state q (n,), symmetric (see `mass_matrix`)."""
     n = q.shape[0]
-    psi = cumulative_k(q)
-    S = np.empty((n, n))
+    return mass_matrix_into_k(c, q, np.empty(n), np.empty((n, n)), np.empty((n, n)))
+
+
+@kernel(inline=True)
+def mass_matrix_derivative_into_k(c, q, psi, S, X, dM):
+    """dM/dq_m (see `mass_matrix_derivative_k`) into dM (n, n, n), with psi (n,), S and X
+    (n, n) as scratch."""
+    n = q.shape[0]
+    cumulative_into_k(q, psi)
     for a in range(n):
         for b in range(n):
             S[a, b] = -c.D[a, b] * np.sin(psi[a] - psi[b])
-    dM = np.empty((n, n, n))
-    X = np.empty((n, n))
     for m in range(n):
         for a in range(n):
             for b in range(n):
@@ -290,11 +322,19 @@ def mass_matrix_derivative_k(c, q):
 
 
 @kernel
-def coriolis_k(c, q, dq):
-    """C(q, q̇) (n, n) from the Christoffel symbols at one state (see `coriolis_matrix`)."""
-    dM = mass_matrix_derivative_k(c, q)
+def mass_matrix_derivative_k(c, q):
+    """dM/dq_m (n, n, n) indexed [m, j, k] at one state q (n,) (see `mass_matrix_derivative`)."""
     n = q.shape[0]
-    C = np.empty((n, n))
+    return mass_matrix_derivative_into_k(c, q, np.empty(n), np.empty((n, n)), np.empty((n, n)),
+                                         np.empty((n, n, n)))
+
+
+@kernel(inline=True)
+def coriolis_into_k(c, q, dq, psi, S, X, dM, C):
+    """C(q, q̇) (see `coriolis_k`) into C (n, n), with psi (n,), S, X (n, n) and dM (n, n, n)
+    as scratch (dM holds dM/dq afterwards)."""
+    mass_matrix_derivative_into_k(c, q, psi, S, X, dM)
+    n = q.shape[0]
     # C_kj = ½ Σ_i T[i, k, j] q̇_i, T[i, k, j] = dM[i, k, j] + dM[j, k, i] - dM[k, i, j],
     # summed over i in order from 0.
     for k in range(n):
@@ -307,12 +347,18 @@ def coriolis_k(c, q, dq):
 
 
 @kernel
-def gravity_k(c, q):
-    """G(q) = dV/dq (n,) at one state q (n,) (see `gravity_vector`): G_j = Σ_{a≥j} g E_a cos φ_a,
-    summed from the last link."""
+def coriolis_k(c, q, dq):
+    """C(q, q̇) (n, n) from the Christoffel symbols at one state (see `coriolis_matrix`)."""
     n = q.shape[0]
-    psi = cumulative_k(q)
-    G = np.empty(n)
+    return coriolis_into_k(c, q, dq, np.empty(n), np.empty((n, n)), np.empty((n, n)),
+                           np.empty((n, n, n)), np.empty((n, n)))
+
+
+@kernel(inline=True)
+def gravity_into_k(c, q, psi, G):
+    """G(q) (see `gravity_k`) into G (n,), with psi (n,) as scratch."""
+    n = q.shape[0]
+    cumulative_into_k(q, psi)
     acc = 0.0
     for a in range(n - 1, -1, -1):
         cos_phi, _ = rotated_k(c, np.cos(psi[a]), np.sin(psi[a]))
@@ -320,6 +366,14 @@ def gravity_k(c, q):
         acc = w if a == n - 1 else acc + w
         G[a] = acc
     return G
+
+
+@kernel
+def gravity_k(c, q):
+    """G(q) = dV/dq (n,) at one state q (n,) (see `gravity_vector`): G_j = Σ_{a≥j} g E_a cos φ_a,
+    summed from the last link."""
+    n = q.shape[0]
+    return gravity_into_k(c, q, np.empty(n), np.empty(n))
 
 
 @kernel

@@ -104,7 +104,7 @@ def check_law(law: CompiledLaw, *, steps: int, n: int, width: int, first: tuple 
 # -> 1 if MuJoCo raised a warning, else 0.
 
 
-@kernel
+@kernel(inline=True)
 def analytic_read_k(plant, x_out):
     """The analytic plant's state into x_out (4n,)."""
     x_out[:] = plant[1]
@@ -125,7 +125,7 @@ def analytic_advance_k(plant, u, d, f_tip, q, tip):
     return 0
 
 
-@kernel
+@kernel(inline=True)
 def mujoco_read_k(plant, x_out):
     """(q, q̇, θ, θ̇) from qpos/qvel into x_out (4n,) (`MujocoPlant.state`)."""
     qpos = plant[4]
@@ -139,7 +139,7 @@ def mujoco_read_k(plant, x_out):
         x_out[3 * n + i] = qvel[rotor_dof[i]]
 
 
-@kernel
+@kernel(inline=True)
 def mujoco_advance_k(plant, u, d, f_tip, q, tip):
     """MujocoPlant's set_ctrl, set_joint_disturbance, set_tip_forces and step(forward=False)."""
     mj_step, model, data, substeps = plant[0], plant[1], plant[2], plant[3]
@@ -158,7 +158,7 @@ def mujoco_advance_k(plant, u, d, f_tip, q, tip):
     return 0
 
 
-@kernel
+@kernel(inline=True)
 def all_finite_k(a):
     """np.all(np.isfinite(a)) of a 1-D array, without a temporary."""
     for i in range(a.shape[0]):
@@ -167,7 +167,7 @@ def all_finite_k(a):
     return True
 
 
-@kernel
+@kernel(inline=True)
 def all_positive_k(a):
     """not np.any(a <= 0) of a 2-D array (NaN counts as positive, as there), without a temporary."""
     for j in range(a.shape[0]):

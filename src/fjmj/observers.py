@@ -54,16 +54,18 @@ class ObserverParams:
 KIND_CODES = {"none": 0, "paper": 1, "exact": 2}
 
 
-@kernel
-def observer_input_k(c, kind, gain, x, M, C, G):
-    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (see `observer_input`).
+@kernel(inline=True)
+def observer_input_into_k(c, kind, gain, x, M, C, G, r):
+    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (see `observer_input`), into r.
 
     Per joint, in this order: p = M q̇ (row sums from column 0), the spring K(q - θ), and
-    r = -p + C q̇ + G + spring ("paper") or c(-c p - Cᵀ q̇ + G + spring) ("exact").
+    r = -p + C q̇ + G + spring ("paper") or c(-c p - Cᵀ q̇ + G + spring) ("exact"); zero for
+    "none".
     """
     n = x.shape[-1] // 4
-    r = np.zeros(n)
     if kind == 0:
+        for i in range(n):
+            r[i] = 0.0
         return r
     for i in range(n):
         p = M[i, 0] * x[n]
@@ -80,18 +82,30 @@ def observer_input_k(c, kind, gain, x, M, C, G):
 
 
 @kernel
-def estimate_k(kind, gain, z, M, dq):
-    """d̂ = z + c M q̇ (n,), zero for kind 0 ("none")."""
+def observer_input_k(c, kind, gain, x, M, C, G):
+    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (`observer_input_into_k`)."""
+    return observer_input_into_k(c, kind, gain, x, M, C, G, np.empty(x.shape[-1] // 4))
+
+
+@kernel(inline=True)
+def estimate_into_k(kind, gain, z, M, dq, d_hat):
+    """d̂ = z + c M q̇ (n,) into d_hat, zero for kind 0 ("none")."""
     n = z.shape[0]
-    d_hat = np.zeros(n)
-    if kind == 0:
-        return d_hat
     for i in range(n):
+        if kind == 0:
+            d_hat[i] = 0.0
+            continue
         p = M[i, 0] * dq[0]
         for j in range(1, n):
             p = p + M[i, j] * dq[j]
         d_hat[i] = z[i] + gain * p
     return d_hat
+
+
+@kernel
+def estimate_k(kind, gain, z, M, dq):
+    """d̂ = z + c M q̇ (n,), zero for kind 0 ("none")."""
+    return estimate_into_k(kind, gain, z, M, dq, np.empty(z.shape[0]))
 
 
 @kernel
@@ -102,13 +116,18 @@ def initial_state_k(kind, gain, M, dq, d_hat0):
     return d_hat0 - gain * matvec_k(M, dq)
 
 
-@kernel
-def advance_k(z, r, decay, gain):
-    """Exact solution of ż = -c z + r over Δt with r held; decay = e^{-c Δt}."""
-    out = np.empty(z.shape[0])
+@kernel(inline=True)
+def advance_into_k(z, r, decay, gain, out):
+    """Exact solution of ż = -c z + r over Δt with r held, into out (n,); decay = e^{-c Δt}."""
     for i in range(z.shape[0]):
         out[i] = decay * z[i] + (1.0 - decay) * r[i] / gain
     return out
+
+
+@kernel
+def advance_k(z, r, decay, gain):
+    """Exact solution of ż = -c z + r over Δt with r held; decay = e^{-c Δt}."""
+    return advance_into_k(z, r, decay, gain, np.empty(z.shape[0]))
 
 
 def observer_input(

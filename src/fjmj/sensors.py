@@ -59,11 +59,17 @@ class SensorModel:
         return self.resolution.reshape(-1)
 
 
-@kernel
-def measure_k(x, noise, step):
-    """y = Δ rint((x + noise) / Δ) where Δ > 0 (half to even), else x + noise; (4n,) each."""
-    y = x + noise
+@kernel(inline=True)
+def measure_into_k(x, noise, step, y):
+    """`measure_k` into y (4n,)."""
     for i in range(y.shape[0]):
+        y[i] = x[i] + noise[i]
         if step[i] > 0.0:
             y[i] = step[i] * np.rint(y[i] / step[i])
     return y
+
+
+@kernel
+def measure_k(x, noise, step):
+    """y = Δ rint((x + noise) / Δ) where Δ > 0 (half to even), else x + noise; (4n,) each."""
+    return measure_into_k(x, noise, step, np.empty(x.shape[0]))

@@ -24,10 +24,10 @@ import numpy as np
 from fjmj import dynamics as dyn
 from fjmj import observers
 from fjmj.compiled import kernel, put_k
-from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_k
+from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_into_k
 from fjmj.controllers.gains import positive_table as _rows
-from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, solve_spd_k
-from fjmj.observers import advance_k, estimate_k, observer_input_k
+from fjmj.dynamics import coriolis_into_k, gravity_into_k, mass_matrix_into_k, solve_spd_into_k
+from fjmj.observers import advance_into_k, estimate_into_k, observer_input_into_k
 
 SECTION4_K = np.array([[2.5, 2.5], [4.5, 4.5], [0.1, 0.15], [5.0, 25.0]])
 
@@ -87,14 +87,10 @@ class SDF(NamedTuple):
     h: np.ndarray  # (4, n) h_j = (F_j1 + v)(F_j2 - v)
 
 
-@kernel
-def sdf_k(v, F1, F2, dF1, dF2):
-    """Eq. (6) on (4, n) arrays, element by element: s, μ, ν, h (see `sdf`)."""
+@kernel(inline=True)
+def sdf_into_k(v, F1, F2, dF1, dF2, s, mu, nu, h):
+    """Eq. (6) (see `sdf_k`) into s, mu, nu, h, each v's shape (4, n); returns them."""
     rows, n = v.shape
-    s = np.empty((rows, n))
-    mu = np.empty((rows, n))
-    nu = np.empty((rows, n))
-    h = np.empty((rows, n))
     for j in range(rows):
         for i in range(n):
             vi, a, b, da, db = v[j, i], F1[j, i], F2[j, i], dF1[j, i], dF2[j, i]
@@ -105,6 +101,13 @@ def sdf_k(v, F1, F2, dF1, dF2):
             mu[j, i] = (a * b + vi * vi) / h2
             nu[j, i] = -((da * b + a * db + (db - da) * vi) * vi) / h2
     return s, mu, nu, h
+
+
+@kernel
+def sdf_k(v, F1, F2, dF1, dF2):
+    """Eq. (6) on (4, n) arrays, element by element: s, μ, ν, h (see `sdf`)."""
+    return sdf_into_k(v, F1, F2, dF1, dF2, np.empty(v.shape), np.empty(v.shape),
+                      np.empty(v.shape), np.empty(v.shape))
 
 
 def sdf(values: np.ndarray, bounds: Bounds) -> SDF:
@@ -125,22 +128,17 @@ def scaling(gains: PaperGains, t: float | np.ndarray) -> tuple:
     return beta, dbeta
 
 
-@kernel
+@kernel(inline=True)
 def filter_rate(a, gamma, beta, omega):
     """Eq. (9) with erratum 6: γ̇ = [β(a - γ)]³ / ω, where a = α_{j-1}/h_j."""
     e = beta * (a - gamma)
     return e * e * e / omega
 
 
-@kernel
-def filter_advance(a, gamma, beta, omega, dt):
-    """Exact solution of eq. (9) over dt with a and β held, element by element.
-
-    With e = γ - a, ė = -(β³/ω) e³, so e(dt) = e / sqrt(1 + 2 β³ e² dt / ω): it shrinks
-    monotonically for every step size.
-    """
+@kernel(inline=True)
+def filter_advance_into(a, gamma, beta, omega, dt, out):
+    """`filter_advance` into out (a's shape); returns out."""
     rows, n = a.shape
-    out = np.empty((rows, n))
     beta3 = beta * beta * beta
     for j in range(rows):
         for i in range(n):
@@ -150,9 +148,84 @@ def filter_advance(a, gamma, beta, omega, dt):
 
 
 @kernel
-def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
-                k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt):
-    """The law on arrays (see `paper_law`): eqs. (6)-(36) and one step of filters and NDO.
+def filter_advance(a, gamma, beta, omega, dt):
+    """Exact solution of eq. (9) over dt with a and β held, element by element.
+
+    With e = γ - a, ė = -(β³/ω) e³, so e(dt) = e / sqrt(1 + 2 β³ e² dt / ω): it shrinks
+    monotonically for every step size.
+    """
+    return filter_advance_into(a, gamma, beta, omega, dt, np.empty(a.shape))
+
+
+class PaperWorkspace(NamedTuple):
+    """Every array one evaluation of the law writes (`paper_law_into_k`), for n joints.
+
+    The first ten are its results (as `paper_law_k` returns them), the rest its temporaries.
+    `paper_workspace_k` builds one; the compiled path keeps one for the whole run, so its
+    steps allocate nothing, and `paper_law_k` builds a fresh one per call.
+
+    Attributes:
+        u: (n,) N·m.
+        gamma_next, z_next: (3, n) and (n,), the state at t + dt.
+        s, w, zeta: (4, n), eqs. (6), (8), (10).
+        alpha, dgamma, y: (3, n), α_{j-1}, γ̇_j and eq. (11)'s y_j.
+        d_hat: (n,) N·m, the observer's estimate.
+        M, C, G: M(q), C(q, q̇) (n, n) and G(q) (n,).
+        v: (4, n) the constrained quantities.
+        mu, nu, h: (4, n), eq. (6)'s μ, ν and h.
+        rhs, Gamma1: (n,) -C q̇ - G - K q + d̂ and Γ1 = M⁻¹ rhs (eq. (22)).
+        a: (3, n) α_{j-1}/h_j.
+        A2: (n,) eq. (24) before M/K.
+        r_obs: (n,) the observer's input r(x).
+        psi: (n,), S, X: (n, n), dM: (n, n, n), A: (n, n): scratch of M, C and the solve.
+    """
+
+    u: np.ndarray
+    gamma_next: np.ndarray
+    z_next: np.ndarray
+    s: np.ndarray
+    w: np.ndarray
+    zeta: np.ndarray
+    alpha: np.ndarray
+    dgamma: np.ndarray
+    y: np.ndarray
+    d_hat: np.ndarray
+    M: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    v: np.ndarray
+    mu: np.ndarray
+    nu: np.ndarray
+    h: np.ndarray
+    rhs: np.ndarray
+    Gamma1: np.ndarray
+    a: np.ndarray
+    A2: np.ndarray
+    r_obs: np.ndarray
+    psi: np.ndarray
+    S: np.ndarray
+    X: np.ndarray
+    dM: np.ndarray
+    A: np.ndarray
+
+
+@kernel
+def paper_workspace_k(n):
+    """A `PaperWorkspace` for n joints (uninitialised arrays)."""
+    return PaperWorkspace(
+        np.empty(n), np.empty((3, n)), np.empty(n), np.empty((4, n)), np.empty((4, n)),
+        np.empty((4, n)), np.empty((3, n)), np.empty((3, n)), np.empty((3, n)), np.empty(n),
+        np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty((4, n)), np.empty((4, n)),
+        np.empty((4, n)), np.empty((4, n)), np.empty(n), np.empty(n), np.empty((3, n)),
+        np.empty(n), np.empty(n), np.empty(n), np.empty((n, n)), np.empty((n, n)),
+        np.empty((n, n, n)), np.empty((n, n)))
+
+
+@kernel(inline=True)
+def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
+                     k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws):
+    """The law on arrays (see `paper_law`): eqs. (6)-(36) and one step of filters and NDO,
+    written into the `PaperWorkspace` ws (which it returns).
 
     Args (shapes with n joints): x (4n,); x_d, dx_d (n,); the bounds (4, n); beta = β(t);
     gamma (3, n), z (n,) the state; k, r, l (4, n), om (3, n), lam the gains; c the chain's
@@ -163,25 +236,22 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
     compiled twin makes few temporary arrays); the terms that couple the joints (C q̇ in Γ1,
     τ², α2 = M A2 / K) are sums over j in order from 0.
 
-    Returns:
-        u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
-        (3, n), d_hat (n,).
+    Its results (u (n,); γ, z at t + dt; the diagnostics s, w, zeta (4, n), alpha, dgamma, y
+    (3, n), d_hat (n,)) are the first fields of ws, the rest its temporaries.
     """
     n = x_d.shape[-1]
     q = x[:n]
     dq = x[n : 2 * n]
     theta = x[2 * n : 3 * n]
     dtheta = x[3 * n :]
-    M = mass_matrix_k(c, q)
-    C = coriolis_k(c, q, dq)
-    G = gravity_k(c, q)
-    d_hat = estimate_k(obs_kind, obs_gain, z, M, dq)
+    M = mass_matrix_into_k(c, q, ws.psi, ws.X, ws.M)
+    C = coriolis_into_k(c, q, dq, ws.psi, ws.S, ws.X, ws.dM, ws.C)
+    G = gravity_into_k(c, q, ws.psi, ws.G)
+    d_hat = estimate_into_k(obs_kind, obs_gain, z, M, dq, ws.d_hat)
 
-    s, mu, nu, h = sdf_k(constrained_quantities_k(x, x_d), lower, upper, d_lower,
-                         d_upper)  # eq. (6)
-    w = np.empty((4, n))
-    zeta = np.empty((4, n))
-    rhs = np.empty(n)
+    s, mu, nu, h = sdf_into_k(constrained_quantities_into_k(x, x_d, ws.v), lower, upper,
+                              d_lower, d_upper, ws.s, ws.mu, ws.nu, ws.h)  # eq. (6)
+    w, zeta, rhs = ws.w, ws.zeta, ws.rhs
     for i in range(n):
         for j in range(4):
             w[j, i] = s[j, i] if j == 0 else s[j, i] - gamma[j - 1, i]  # eq. (8)
@@ -192,17 +262,14 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         rhs[i] = -cq - G[i] - c.K[i] * q[i] + d_hat[i]
     lam2 = lam * lam
     # The joint-coupled terms of step 2: Γ1 (eq. (22)) and τ² = |h3 w3|² (eq. (24)).
-    Gamma1 = solve_spd_k(M, rhs)
+    Gamma1 = solve_spd_into_k(M, rhs, ws.A, ws.Gamma1)
     tau2 = 0.0
     for i in range(n):
         tau = h[2, i] * w[2, i]
         tau2 = tau * tau if i == 0 else tau2 + tau * tau
 
     # Per joint i (scalars, row j - 1 of every array): a_j = α_{j-1}/h_j, γ̇_j of eq. (9).
-    alpha = np.empty((3, n))
-    dgamma = np.empty((3, n))
-    a = np.empty((3, n))
-    A2 = np.empty(n)
+    alpha, dgamma, a, A2 = ws.alpha, ws.dgamma, ws.a, ws.A2
     for i in range(n):
         mu1, mu2 = mu[0, i], mu[1, i]
         # Step 1, eqs. (17)-(18).
@@ -217,8 +284,7 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         A2[i] = (-(k[1, i] + r[1, i] * Phi2 + l[1, i] * Psi2
                    + (mu1 * mu1) * (w[0, i] * w[0, i]) * (h[1, i] * h[1, i]))
                  * zeta[1, i] / mu2 - beta * mu2 * zeta[1, i] * tau2)
-    u = np.empty(n)
-    y = np.empty((3, n))
+    u, y = ws.u, ws.y
     for i in range(n):
         mu3, mu4 = mu[2, i], mu[3, i]
         MA2 = M[i, 0] * A2[0]
@@ -244,10 +310,26 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         for j in range(3):
             y[j, i] = gamma[j, i] - a[j, i]  # eq. (11)
 
-    gamma_next = filter_advance(a, gamma, beta, om, dt)
-    r_obs = observer_input_k(c, obs_kind, obs_gain, x, M, C, G)
-    z_next = advance_k(z, r_obs, decay, obs_gain)
-    return u, gamma_next, z_next, s, w, zeta, alpha, dgamma, y, d_hat
+    filter_advance_into(a, gamma, beta, om, dt, ws.gamma_next)
+    r_obs = observer_input_into_k(c, obs_kind, obs_gain, x, M, C, G, ws.r_obs)
+    advance_into_k(z, r_obs, decay, obs_gain, ws.z_next)
+    return ws
+
+
+@kernel
+def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
+                k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt):
+    """`paper_law_into_k` into a fresh workspace (the arguments are the same, without ws).
+
+    Returns:
+        u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
+        (3, n), d_hat (n,).
+    """
+    ws = paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, k, r,
+                          l, om, lam, c, obs_kind, obs_gain, decay, dt,
+                          paper_workspace_k(x_d.shape[-1]))
+    return (ws.u, ws.gamma_next, ws.z_next, ws.s, ws.w, ws.zeta, ws.alpha, ws.dgamma, ws.y,
+            ws.d_hat)
 
 
 def paper_law(
@@ -296,33 +378,33 @@ def paper_law(
     return u, PaperState(gamma=gamma, z=z), diag
 
 
-@kernel
+@kernel(inline=True)
 def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out, diag):
     """`paper_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
 
     table = (β(t),); params = (k, r, l, ω, λ, chain, observer kind, observer gain, decay,
-    dt); state = (γ, z), advanced in place; diag gets the diagnostics in the order of
+    dt, workspace): the `PaperWorkspace` is the run's scratch, overwritten at every step;
+    state = (γ, z), advanced in place; diag gets the diagnostics in the order of
     DIAGNOSTIC_SHAPES. Returns the diagnostic width written.
     """
-    k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt = params
+    k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws = params
     gamma, z = state
     beta = table[0]
-    u, gamma_next, z_next, s, w, zeta, alpha, dgamma, yy, d_hat = paper_law_k(
-        y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z, k, r, l, om, lam, c,
-        obs_kind, obs_gain, decay, dt)
-    u_out[:] = u
-    o = put_k(diag, 0, s)
-    o = put_k(diag, o, w)
-    o = put_k(diag, o, zeta)
-    o = put_k(diag, o, alpha)
+    paper_law_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z, k, r,
+                     l, om, lam, c, obs_kind, obs_gain, decay, dt, ws)
+    put_k(u_out, 0, ws.u)
+    o = put_k(diag, 0, ws.s)
+    o = put_k(diag, o, ws.w)
+    o = put_k(diag, o, ws.zeta)
+    o = put_k(diag, o, ws.alpha)
     o = put_k(diag, o, gamma)
-    o = put_k(diag, o, dgamma)
-    o = put_k(diag, o, yy)
-    o = put_k(diag, o, d_hat)
+    o = put_k(diag, o, ws.dgamma)
+    o = put_k(diag, o, ws.y)
+    o = put_k(diag, o, ws.d_hat)
     o = put_k(diag, o, z)
     diag[o] = beta
-    gamma[:] = gamma_next
-    z[:] = z_next
+    gamma[:] = ws.gamma_next
+    z[:] = ws.z_next
     return o + 1
 
 
@@ -424,7 +506,7 @@ class PaperController:
         g, obs = self.gains, self.gains.observer
         beta, _ = scaling(g, np.asarray(t, dtype=np.float64))
         params = (g.k, g.r, g.l, g.omega, float(g.lam), self.model.arrays, obs.code,
-                  float(obs.gain), obs.decay(dt), float(dt))
+                  float(obs.gain), obs.decay(dt), float(dt), paper_workspace_k(self.model.n))
         state = (self.state.gamma.copy(), self.state.z.copy())
         return CompiledLaw(name="the paper law", step=paper_step_k, params=params, state=state,
                            table=np.ascontiguousarray(beta).reshape(-1, 1))
