@@ -130,8 +130,12 @@ def warm(call: Callable[[], object]) -> float:
 
 @kernel(inline=True)
 def put_k(row, offset, a):
-    """Copy the array `a` (C order) into row[offset:offset + a.size]; the next offset."""
-    flat = a.ravel()
-    for i in range(flat.shape[0]):
-        row[offset + i] = flat[i]
-    return offset + flat.shape[0]
+    """Copy the array `a` (C order) into row[offset:offset + a.size]; the next offset.
+
+    (It iterates over ``a.flat``: compiled, ``a.ravel()`` costs a call of about 50 ns.)
+    """
+    i = offset
+    for value in a.flat:
+        row[i] = value
+        i += 1
+    return i

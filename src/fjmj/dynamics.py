@@ -169,7 +169,10 @@ def _per_state(kern, c: ChainArrays, *arrays: np.ndarray):
 # temporaries) into arrays the caller passes: the formula lives there, and the returning
 # kernel allocates and calls it. A compiled step that keeps its arrays from one step to the
 # next makes no allocation (numba's allocator costs about 50-80 ns an array); every other
-# caller keeps the returning form.
+# caller keeps the returning form. The `_into` forms take the chain's arrays they use, not
+# the whole `ChainArrays`: compiled, every binding of a tuple of arrays to an inlined kernel's
+# argument (or a `c.D` read inside a loop) is an atomic reference count per array, which costs
+# more than the arithmetic of a small arm.
 
 
 @kernel(inline=True)
@@ -250,11 +253,17 @@ def solve_spd_k(M, b):
 
 
 @kernel(inline=True)
+def rotation_k(cos0, sin0, co, si):
+    """`rotated_k` with the chain's (cos φ0, sin φ0) given as numbers."""
+    return cos0 * co - sin0 * si, sin0 * co + cos0 * si
+
+
+@kernel(inline=True)
 def rotated_k(c, co, si):
     """(cos φ, sin φ) from (cos ψ, sin ψ) of the relative sums ψ, numbers or arrays alike:
     the rotation by the exact (cos φ0, sin φ0), so that G vanishes exactly at the hanging
     rest of the "down" convention."""
-    return c.cos0 * co - c.sin0 * si, c.sin0 * co + c.cos0 * si
+    return rotation_k(c.cos0, c.sin0, co, si)
 
 
 @kernel
@@ -279,18 +288,19 @@ def suffix_sums_k(X):
 
 
 @kernel(inline=True)
-def mass_matrix_into_k(c, q, psi, X, M):
-    """M(q) (see `mass_matrix_k`) into M (n, n), with psi (n,) and X (n, n) as scratch."""
+def mass_matrix_into_k(D, inertia_sum, q, psi, X, M):
+    """M(q) (see `mass_matrix_k`) into M (n, n), with psi (n,) and X (n, n) as scratch; D and
+    inertia_sum are the chain's (`ChainArrays`)."""
     n = q.shape[0]
     cumulative_into_k(q, psi)
     for a in range(n):
         for b in range(n):
-            X[a, b] = c.D[a, b] * np.cos(psi[a] - psi[b])
+            X[a, b] = D[a, b] * np.cos(psi[a] - psi[b])
     suffix_sums_k(X)
     # + Σ I, then symmetrised exactly (the two suffix sums round differently on each side).
     for j in range(n):
         for k in range(n):
-            M[j, k] = 0.5 * ((X[j, k] + c.inertia_sum[j, k]) + (X[k, j] + c.inertia_sum[k, j]))
+            M[j, k] = 0.5 * ((X[j, k] + inertia_sum[j, k]) + (X[k, j] + inertia_sum[k, j]))
     return M
 
 
@@ -298,22 +308,23 @@ def mass_matrix_into_k(c, q, psi, X, M):
 def mass_matrix_k(c, q):
     """M(q) (n, n) at one state q (n,), symmetric (see `mass_matrix`)."""
     n = q.shape[0]
-    return mass_matrix_into_k(c, q, np.empty(n), np.empty((n, n)), np.empty((n, n)))
+    return mass_matrix_into_k(c.D, c.inertia_sum, q, np.empty(n), np.empty((n, n)),
+                              np.empty((n, n)))
 
 
 @kernel(inline=True)
-def mass_matrix_derivative_into_k(c, q, psi, S, X, dM):
+def mass_matrix_derivative_into_k(D, sign, q, psi, S, X, dM):
     """dM/dq_m (see `mass_matrix_derivative_k`) into dM (n, n, n), with psi (n,), S and X
-    (n, n) as scratch."""
+    (n, n) as scratch; D and sign are the chain's."""
     n = q.shape[0]
     cumulative_into_k(q, psi)
     for a in range(n):
         for b in range(n):
-            S[a, b] = -c.D[a, b] * np.sin(psi[a] - psi[b])
+            S[a, b] = -D[a, b] * np.sin(psi[a] - psi[b])
     for m in range(n):
         for a in range(n):
             for b in range(n):
-                X[a, b] = S[a, b] * c.sign[m, a, b]
+                X[a, b] = S[a, b] * sign[m, a, b]
         suffix_sums_k(X)
         for j in range(n):
             for k in range(n):
@@ -325,15 +336,15 @@ def mass_matrix_derivative_into_k(c, q, psi, S, X, dM):
 def mass_matrix_derivative_k(c, q):
     """dM/dq_m (n, n, n) indexed [m, j, k] at one state q (n,) (see `mass_matrix_derivative`)."""
     n = q.shape[0]
-    return mass_matrix_derivative_into_k(c, q, np.empty(n), np.empty((n, n)), np.empty((n, n)),
-                                         np.empty((n, n, n)))
+    return mass_matrix_derivative_into_k(c.D, c.sign, q, np.empty(n), np.empty((n, n)),
+                                         np.empty((n, n)), np.empty((n, n, n)))
 
 
 @kernel(inline=True)
-def coriolis_into_k(c, q, dq, psi, S, X, dM, C):
+def coriolis_into_k(D, sign, q, dq, psi, S, X, dM, C):
     """C(q, q̇) (see `coriolis_k`) into C (n, n), with psi (n,), S, X (n, n) and dM (n, n, n)
-    as scratch (dM holds dM/dq afterwards)."""
-    mass_matrix_derivative_into_k(c, q, psi, S, X, dM)
+    as scratch (dM holds dM/dq afterwards); D and sign are the chain's."""
+    mass_matrix_derivative_into_k(D, sign, q, psi, S, X, dM)
     n = q.shape[0]
     # C_kj = ½ Σ_i T[i, k, j] q̇_i, T[i, k, j] = dM[i, k, j] + dM[j, k, i] - dM[k, i, j],
     # summed over i in order from 0.
@@ -350,19 +361,20 @@ def coriolis_into_k(c, q, dq, psi, S, X, dM, C):
 def coriolis_k(c, q, dq):
     """C(q, q̇) (n, n) from the Christoffel symbols at one state (see `coriolis_matrix`)."""
     n = q.shape[0]
-    return coriolis_into_k(c, q, dq, np.empty(n), np.empty((n, n)), np.empty((n, n)),
+    return coriolis_into_k(c.D, c.sign, q, dq, np.empty(n), np.empty((n, n)), np.empty((n, n)),
                            np.empty((n, n, n)), np.empty((n, n)))
 
 
 @kernel(inline=True)
-def gravity_into_k(c, q, psi, G):
-    """G(q) (see `gravity_k`) into G (n,), with psi (n,) as scratch."""
+def gravity_into_k(cos0, sin0, gravity, E, q, psi, G):
+    """G(q) (see `gravity_k`) into G (n,), with psi (n,) as scratch; cos0, sin0, gravity and
+    E are the chain's."""
     n = q.shape[0]
     cumulative_into_k(q, psi)
     acc = 0.0
     for a in range(n - 1, -1, -1):
-        cos_phi, _ = rotated_k(c, np.cos(psi[a]), np.sin(psi[a]))
-        w = c.gravity * c.E[a] * cos_phi
+        cos_phi, _ = rotation_k(cos0, sin0, np.cos(psi[a]), np.sin(psi[a]))
+        w = gravity * E[a] * cos_phi
         acc = w if a == n - 1 else acc + w
         G[a] = acc
     return G
@@ -373,7 +385,7 @@ def gravity_k(c, q):
     """G(q) = dV/dq (n,) at one state q (n,) (see `gravity_vector`): G_j = Σ_{a≥j} g E_a cos φ_a,
     summed from the last link."""
     n = q.shape[0]
-    return gravity_into_k(c, q, np.empty(n), np.empty(n))
+    return gravity_into_k(c.cos0, c.sin0, c.gravity, c.E, q, np.empty(n), np.empty(n))
 
 
 @kernel

@@ -30,11 +30,11 @@ import numpy as np
 
 from fjmj import compiled
 from fjmj.compiled import kernel
-from fjmj.constraints import constrained_quantities_k, margins_k
+from fjmj.constraints import constrained_quantities_into_k, margins_into_k
 from fjmj.disturbances import joint_couple_wrenches, tip_wrenches
 from fjmj.dynamics import rk4_k
 from fjmj.kinematics import tip_forces_torque_k, tip_levers_k
-from fjmj.sensors import measure_k
+from fjmj.sensors import measure_into_k
 
 law_step = read = advance = None  # bound per law and plant by compiled.jit (see run_steps_k)
 
@@ -195,33 +195,41 @@ def run_steps_k(k0, k1, delay, ideal, noise, resolution, rows, law_params, law_s
     lower, upper, d_lower, d_upper = rows[7], rows[8], rows[9], rows[10]
     margin_all, diag_all, d_signal = rows[11], rows[12], rows[13]
     n = ref_all.shape[2]
-    x = np.empty(4 * n)
-    u = np.empty(n)
+    values = np.empty((4, n))  # the constrained quantities of each step
     for k in range(k0, k1):
+        # Each step's quantities are computed straight into its rows (no temporaries).
+        x = x_all[k]
         read(plant, x)
-        x_all[k] = x
         if ideal:
-            y_all[k] = x
+            y = y_all[k]
+            for i in range(4 * n):
+                y[i] = x[i]
         else:
-            y_all[k] = measure_k(x, noise[k], resolution)
-        q = x[:n]  # a view: x is read again only at the next step
+            measure_into_k(x, noise[k], resolution, y_all[k])
+        q = x[:n]  # a view: row k of x is not written again
+        d = d_all[k]
+        signal = d_signal[k]
         if tip:
-            d_all[k] = d_signal[k] + tip_forces_torque_k(tip_chain, q, f_all[k])
+            extra = tip_forces_torque_k(tip_chain, q, f_all[k])
+            for i in range(n):
+                d[i] = signal[i] + extra[i]
         else:
-            d_all[k] = d_signal[k]
+            for i in range(n):
+                d[i] = signal[i]
         if not all_finite_k(x):
             return BAD_STATE, k
-        margin = margins_k(constrained_quantities_k(x, ref_all[k, 0]), lower[k], upper[k])
-        margin_all[k] = margin
+        margin = margin_all[k]
+        margins_into_k(constrained_quantities_into_k(x, ref_all[k, 0], values), lower[k],
+                       upper[k], margin)
         if not all_positive_k(margin):
             return VIOLATED, k
         y_used = y_all[max(k - delay, 0)]
+        u = u_all[k]
         law_step(t_all[k], y_used, ref_all[k], lower[k], upper[k], d_lower[k], d_upper[k],
                  table[k], law_params, law_state, u, diag_all[k])
-        u_all[k] = u
         if not all_finite_k(u):
             return BAD_CONTROL, k
-        if advance(plant, u, d_signal[k], f_all[k], q, tip):
+        if advance(plant, u, signal, f_all[k], q, tip):
             return WARNED, k
     return RAN, k1
 

@@ -55,8 +55,9 @@ KIND_CODES = {"none": 0, "paper": 1, "exact": 2}
 
 
 @kernel(inline=True)
-def observer_input_into_k(c, kind, gain, x, M, C, G, r):
-    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (see `observer_input`), into r.
+def observer_input_into_k(kind, gain, K, x, M, C, G, r):
+    """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (see `observer_input`), into r;
+    K (n,) is the chain's stiffness.
 
     Per joint, in this order: p = M q̇ (row sums from column 0), the spring K(q - θ), and
     r = -p + C q̇ + G + spring ("paper") or c(-c p - Cᵀ q̇ + G + spring) ("exact"); zero for
@@ -73,7 +74,7 @@ def observer_input_into_k(c, kind, gain, x, M, C, G, r):
         for j in range(1, n):
             p = p + M[i, j] * x[n + j]
             cq = cq + (C[i, j] if kind == 1 else C[j, i]) * x[n + j]
-        spring = c.K[i] * (x[i] - x[2 * n + i])
+        spring = K[i] * (x[i] - x[2 * n + i])
         if kind == 1:
             r[i] = -p + cq + G[i] + spring
         else:
@@ -84,7 +85,7 @@ def observer_input_into_k(c, kind, gain, x, M, C, G, r):
 @kernel
 def observer_input_k(c, kind, gain, x, M, C, G):
     """r(x) (n,) of ż = -c z + r(x) for the kind code `kind` (`observer_input_into_k`)."""
-    return observer_input_into_k(c, kind, gain, x, M, C, G, np.empty(x.shape[-1] // 4))
+    return observer_input_into_k(kind, gain, c.K, x, M, C, G, np.empty(x.shape[-1] // 4))
 
 
 @kernel(inline=True)

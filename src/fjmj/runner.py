@@ -226,7 +226,7 @@ def prepare(plant, controller, *, reference, constraints, disturbance, x0: np.nd
     sensors = sensors or SensorModel(n=n)
     noise = sensors.noise_samples(rows)
     shapes = controller.diagnostic_shapes() if controller is not None else {}
-    arrays, diag_flat = allocate(rows, n, shapes, flat=True)
+    arrays, diag_flat = allocate(rows, n, shapes, flat=True, grid=True)
     d_signal = fill_time_grid(arrays, rows, control_period, reference=reference,
                               constraints=constraints, disturbance=disturbance,
                               tip_force_parts=tip_force_parts)
@@ -483,23 +483,29 @@ def evaluate_grid(obj, method: str, t: np.ndarray):
 
 
 def allocate(steps: int, n: int, diag_shapes: dict[str, tuple[int, ...]], *,
-             flat: bool = False):
+             flat: bool = False, grid: bool = False):
     """NaN-filled arrays for `steps` samples of every recorded quantity (see run_closed_loop).
 
     The diagnostics are views into one (steps, D) array, in the order of `diag_shapes`; with
-    `flat` it is returned too (the compiled loop writes one row of it per step).
+    `flat` it is returned too (the compiled loop writes one row of it per step). With `grid`,
+    the arrays `fill_time_grid` writes in full (t, ref and the bounds) are left uninitialised
+    for it instead of filled twice; f_tip is zeros either way, and every row the loop writes
+    (x, y, u, d, margin, the diagnostics) is NaN until it is written, so the rows of a run
+    that stops early stay NaN.
     """
+    fill = (lambda shape: np.empty(shape)) if grid else (lambda shape: np.full(shape, np.nan))
     arrays = {
-        "t": np.full(steps, np.nan),
+        "t": fill(steps),
         "x": np.full((steps, 4 * n), np.nan),
         "y": np.full((steps, 4 * n), np.nan),
-        "ref": np.full((steps, 5, n), np.nan),
+        "ref": fill((steps, 5, n)),
         "u": np.full((steps, n), np.nan),
         "d": np.full((steps, n), np.nan),
         "f_tip": np.zeros((steps, n, 3)),
     }
-    for key in ("lower", "upper", "d_lower", "d_upper", "dd_lower", "dd_upper", "margin"):
-        arrays[key] = np.full((steps, 4, n), np.nan)
+    for key in _BOUND_KEYS:
+        arrays[key] = fill((steps, 4, n))
+    arrays["margin"] = np.full((steps, 4, n), np.nan)
     sizes = [int(np.prod(shape)) for shape in diag_shapes.values()]
     diag = np.full((steps, sum(sizes)), np.nan)
     offset = 0

@@ -244,14 +244,17 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     dq = x[n : 2 * n]
     theta = x[2 * n : 3 * n]
     dtheta = x[3 * n :]
-    M = mass_matrix_into_k(c, q, ws.psi, ws.X, ws.M)
-    C = coriolis_into_k(c, q, dq, ws.psi, ws.S, ws.X, ws.dM, ws.C)
-    G = gravity_into_k(c, q, ws.psi, ws.G)
-    d_hat = estimate_into_k(obs_kind, obs_gain, z, M, dq, ws.d_hat)
+    # Every array is bound once, here (compiled, each binding is a reference count).
+    (u, gamma_next, z_next, s, w, zeta, alpha, dgamma, y, d_hat, M, C, G, v, mu, nu, h, rhs,
+     Gamma1, a, A2, r_obs, psi, S, X, dM, A) = ws
+    D, K, B, J = c.D, c.K, c.B, c.J
+    mass_matrix_into_k(D, c.inertia_sum, q, psi, X, M)
+    coriolis_into_k(D, c.sign, q, dq, psi, S, X, dM, C)
+    gravity_into_k(c.cos0, c.sin0, c.gravity, c.E, q, psi, G)
+    estimate_into_k(obs_kind, obs_gain, z, M, dq, d_hat)
 
-    s, mu, nu, h = sdf_into_k(constrained_quantities_into_k(x, x_d, ws.v), lower, upper,
-                              d_lower, d_upper, ws.s, ws.mu, ws.nu, ws.h)  # eq. (6)
-    w, zeta, rhs = ws.w, ws.zeta, ws.rhs
+    constrained_quantities_into_k(x, x_d, v)
+    sdf_into_k(v, lower, upper, d_lower, d_upper, s, mu, nu, h)  # eq. (6)
     for i in range(n):
         for j in range(4):
             w[j, i] = s[j, i] if j == 0 else s[j, i] - gamma[j - 1, i]  # eq. (8)
@@ -259,17 +262,16 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
         cq = C[i, 0] * dq[0]
         for j in range(1, n):
             cq = cq + C[i, j] * dq[j]
-        rhs[i] = -cq - G[i] - c.K[i] * q[i] + d_hat[i]
+        rhs[i] = -cq - G[i] - K[i] * q[i] + d_hat[i]
     lam2 = lam * lam
     # The joint-coupled terms of step 2: Γ1 (eq. (22)) and τ² = |h3 w3|² (eq. (24)).
-    Gamma1 = solve_spd_into_k(M, rhs, ws.A, ws.Gamma1)
+    solve_spd_into_k(M, rhs, A, Gamma1)
     tau2 = 0.0
     for i in range(n):
         tau = h[2, i] * w[2, i]
         tau2 = tau * tau if i == 0 else tau2 + tau * tau
 
     # Per joint i (scalars, row j - 1 of every array): a_j = α_{j-1}/h_j, γ̇_j of eq. (9).
-    alpha, dgamma, a, A2 = ws.alpha, ws.dgamma, ws.a, ws.A2
     for i in range(n):
         mu1, mu2 = mu[0, i], mu[1, i]
         # Step 1, eqs. (17)-(18).
@@ -284,13 +286,12 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
         A2[i] = (-(k[1, i] + r[1, i] * Phi2 + l[1, i] * Psi2
                    + (mu1 * mu1) * (w[0, i] * w[0, i]) * (h[1, i] * h[1, i]))
                  * zeta[1, i] / mu2 - beta * mu2 * zeta[1, i] * tau2)
-    u, y = ws.u, ws.y
     for i in range(n):
         mu3, mu4 = mu[2, i], mu[3, i]
         MA2 = M[i, 0] * A2[0]
         for j in range(1, n):
             MA2 = MA2 + M[i, j] * A2[j]
-        alpha[1, i] = MA2 / c.K[i]  # eq. (24), K diagonal
+        alpha[1, i] = MA2 / K[i]  # eq. (24), K diagonal
         a[1, i] = alpha[1, i] / h[2, i]
         dgamma[1, i] = filter_rate(a[1, i], gamma[1, i], beta, om[1, i])  # eq. (9), j = 3
         # Step 3, eqs. (29)-(31).
@@ -300,19 +301,19 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
         a[2, i] = alpha[2, i] / h[3, i]
         dgamma[2, i] = filter_rate(a[2, i], gamma[2, i], beta, om[2, i])  # eq. (9), j = 4
         # Step 4, eqs. (34)-(36).
-        Gamma2 = (-c.B[i] * dtheta[i] + c.K[i] * (q[i] - theta[i])) / c.J[i]
+        Gamma2 = (-B[i] * dtheta[i] + K[i] * (q[i] - theta[i])) / J[i]
         Phi4 = (mu4 * mu4) * (Gamma2 * Gamma2)
         Psi4 = nu[3, i] * nu[3, i] + dgamma[2, i] * dgamma[2, i] + lam2 * (w[3, i] * w[3, i])
         A4 = (-(k[3, i] + r[3, i] * Phi4 + l[3, i] * Psi4
                 + (mu3 * mu3) * (w[2, i] * w[2, i]) * (h[3, i] * h[3, i]))
               * zeta[3, i] / mu4)
-        u[i] = c.J[i] * A4
+        u[i] = J[i] * A4
         for j in range(3):
             y[j, i] = gamma[j, i] - a[j, i]  # eq. (11)
 
-    filter_advance_into(a, gamma, beta, om, dt, ws.gamma_next)
-    r_obs = observer_input_into_k(c, obs_kind, obs_gain, x, M, C, G, ws.r_obs)
-    advance_into_k(z, r_obs, decay, obs_gain, ws.z_next)
+    filter_advance_into(a, gamma, beta, om, dt, gamma_next)
+    observer_input_into_k(obs_kind, obs_gain, K, x, M, C, G, r_obs)
+    advance_into_k(z, r_obs, decay, obs_gain, z_next)
     return ws
 
 
@@ -403,8 +404,11 @@ def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state
     o = put_k(diag, o, ws.d_hat)
     o = put_k(diag, o, z)
     diag[o] = beta
-    gamma[:] = ws.gamma_next
-    z[:] = ws.z_next
+    gamma_next, z_next = ws.gamma_next, ws.z_next
+    for i in range(z.shape[0]):
+        for j in range(3):
+            gamma[j, i] = gamma_next[j, i]
+        z[i] = z_next[i]
     return o + 1
 
 
