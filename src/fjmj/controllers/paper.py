@@ -158,67 +158,46 @@ def filter_advance(a, gamma, beta, omega, dt):
 
 
 class PaperWorkspace(NamedTuple):
-    """Every array one evaluation of the law writes (`paper_law_into_k`), for n joints.
+    """Every array one evaluation of the law writes (`paper_law_into_k`), for n joints, packed
+    by shape into five arrays (compiled, each array a kernel binds costs a reference count, so
+    five arrays cost less than twenty-seven); the rows are named by the `VEC`, `ROWS3`,
+    `ROWS4` and `SQUARE` indices below.
 
-    The first ten are its results (as `paper_law_k` returns them), the rest its temporaries.
     `paper_workspace_k` builds one; the compiled path keeps one for the whole run, so its
     steps allocate nothing, and `paper_law_k` builds a fresh one per call.
 
     Attributes:
-        u: (n,) N·m.
-        gamma_next, z_next: (3, n) and (n,), the state at t + dt.
-        s, w, zeta: (4, n), eqs. (6), (8), (10).
-        alpha, dgamma, y: (3, n), α_{j-1}, γ̇_j and eq. (11)'s y_j.
-        d_hat: (n,) N·m, the observer's estimate.
-        M, C, G: M(q), C(q, q̇) (n, n) and G(q) (n,).
-        v: (4, n) the constrained quantities.
-        mu, nu, h: (4, n), eq. (6)'s μ, ν and h.
-        rhs, Gamma1: (n,) -C q̇ - G - K q + d̂ and Γ1 = M⁻¹ rhs (eq. (22)).
-        a: (3, n) α_{j-1}/h_j.
-        A2: (n,) eq. (24) before M/K.
-        r_obs: (n,) the observer's input r(x).
-        psi: (n,), S, X: (n, n), dM: (n, n, n), A: (n, n): scratch of M, C and the solve.
+        vec: (9, n) rows u (N·m), z_next (the observer state at t + dt), d_hat (N·m), G(q),
+            rhs = -C q̇ - G - K q + d̂ and Γ1 = M⁻¹ rhs (eq. (22)), A2 (eq. (24) before M/K),
+            r_obs (the observer's input r(x)) and psi (scratch of M, C and G).
+        rows3: (5, 3, n) gamma_next (γ at t + dt), alpha (α_{j-1}), dgamma (γ̇_j), y (eq.
+            (11)) and a = α_{j-1}/h_j.
+        rows4: (7, 4, n) s, w, zeta (eqs. (6), (8), (10)), v (the constrained quantities),
+            mu, nu and h (eq. (6)).
+        square: (5, n, n) M(q), C(q, q̇), and the scratch S, X (of M and C) and A (of the
+            solve).
+        dM: (n, n, n) dM/dq (scratch of C).
     """
 
-    u: np.ndarray
-    gamma_next: np.ndarray
-    z_next: np.ndarray
-    s: np.ndarray
-    w: np.ndarray
-    zeta: np.ndarray
-    alpha: np.ndarray
-    dgamma: np.ndarray
-    y: np.ndarray
-    d_hat: np.ndarray
-    M: np.ndarray
-    C: np.ndarray
-    G: np.ndarray
-    v: np.ndarray
-    mu: np.ndarray
-    nu: np.ndarray
-    h: np.ndarray
-    rhs: np.ndarray
-    Gamma1: np.ndarray
-    a: np.ndarray
-    A2: np.ndarray
-    r_obs: np.ndarray
-    psi: np.ndarray
-    S: np.ndarray
-    X: np.ndarray
+    vec: np.ndarray
+    rows3: np.ndarray
+    rows4: np.ndarray
+    square: np.ndarray
     dM: np.ndarray
-    A: np.ndarray
+
+
+#: Rows of `PaperWorkspace.vec`, `.rows3`, `.rows4` and `.square`, in that order.
+U, Z_NEXT, D_HAT, G_ROW, RHS, GAMMA1, A2_ROW, R_OBS, PSI = range(9)
+GAMMA_NEXT, ALPHA, DGAMMA, Y_ROW, A_ROW = range(5)
+S_ROW, W_ROW, ZETA, V_ROW, MU, NU, H_ROW = range(7)
+M_SQ, C_SQ, S_SQ, X_SQ, A_SQ = range(5)
 
 
 @kernel
 def paper_workspace_k(n):
     """A `PaperWorkspace` for n joints (uninitialised arrays)."""
-    return PaperWorkspace(
-        np.empty(n), np.empty((3, n)), np.empty(n), np.empty((4, n)), np.empty((4, n)),
-        np.empty((4, n)), np.empty((3, n)), np.empty((3, n)), np.empty((3, n)), np.empty(n),
-        np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty((4, n)), np.empty((4, n)),
-        np.empty((4, n)), np.empty((4, n)), np.empty(n), np.empty(n), np.empty((3, n)),
-        np.empty(n), np.empty(n), np.empty(n), np.empty((n, n)), np.empty((n, n)),
-        np.empty((n, n, n)), np.empty((n, n)))
+    return PaperWorkspace(np.empty((9, n)), np.empty((5, 3, n)), np.empty((7, 4, n)),
+                          np.empty((5, n, n)), np.empty((n, n, n)))
 
 
 @kernel(inline=True)
@@ -237,7 +216,7 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     τ², α2 = M A2 / K) are sums over j in order from 0.
 
     Its results (u (n,); γ, z at t + dt; the diagnostics s, w, zeta (4, n), alpha, dgamma, y
-    (3, n), d_hat (n,)) are the first fields of ws, the rest its temporaries.
+    (3, n), d_hat (n,)) are rows of ws (see `PaperWorkspace`), among its temporaries.
     """
     n = x_d.shape[-1]
     q = x[:n]
@@ -245,8 +224,14 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     theta = x[2 * n : 3 * n]
     dtheta = x[3 * n :]
     # Every array is bound once, here (compiled, each binding is a reference count).
-    (u, gamma_next, z_next, s, w, zeta, alpha, dgamma, y, d_hat, M, C, G, v, mu, nu, h, rhs,
-     Gamma1, a, A2, r_obs, psi, S, X, dM, A) = ws
+    vec, rows3, rows4, square, dM = ws
+    u, z_next, d_hat, G, rhs = vec[U], vec[Z_NEXT], vec[D_HAT], vec[G_ROW], vec[RHS]
+    Gamma1, A2, r_obs, psi = vec[GAMMA1], vec[A2_ROW], vec[R_OBS], vec[PSI]
+    gamma_next, alpha, dgamma = rows3[GAMMA_NEXT], rows3[ALPHA], rows3[DGAMMA]
+    y, a = rows3[Y_ROW], rows3[A_ROW]
+    s, w, zeta, v = rows4[S_ROW], rows4[W_ROW], rows4[ZETA], rows4[V_ROW]
+    mu, nu, h = rows4[MU], rows4[NU], rows4[H_ROW]
+    M, C, S, X, A = square[M_SQ], square[C_SQ], square[S_SQ], square[X_SQ], square[A_SQ]
     D, K, B, J = c.D, c.K, c.B, c.J
     mass_matrix_into_k(D, c.inertia_sum, q, psi, X, M)
     coriolis_into_k(D, c.sign, q, dq, psi, S, X, dM, C)
@@ -314,7 +299,6 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     filter_advance_into(a, gamma, beta, om, dt, gamma_next)
     observer_input_into_k(obs_kind, obs_gain, K, x, M, C, G, r_obs)
     advance_into_k(z, r_obs, decay, obs_gain, z_next)
-    return ws
 
 
 @kernel
@@ -326,11 +310,12 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
         (3, n), d_hat (n,).
     """
-    ws = paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, k, r,
-                          l, om, lam, c, obs_kind, obs_gain, decay, dt,
-                          paper_workspace_k(x_d.shape[-1]))
-    return (ws.u, ws.gamma_next, ws.z_next, ws.s, ws.w, ws.zeta, ws.alpha, ws.dgamma, ws.y,
-            ws.d_hat)
+    ws = paper_workspace_k(x_d.shape[-1])
+    paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, k, r, l, om,
+                     lam, c, obs_kind, obs_gain, decay, dt, ws)
+    vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
+    return (vec[U], rows3[GAMMA_NEXT], vec[Z_NEXT], rows4[S_ROW], rows4[W_ROW], rows4[ZETA],
+            rows3[ALPHA], rows3[DGAMMA], rows3[Y_ROW], vec[D_HAT])
 
 
 def paper_law(
@@ -393,18 +378,19 @@ def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state
     beta = table[0]
     paper_law_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z, k, r,
                      l, om, lam, c, obs_kind, obs_gain, decay, dt, ws)
-    put_k(u_out, 0, ws.u)
-    o = put_k(diag, 0, ws.s)
-    o = put_k(diag, o, ws.w)
-    o = put_k(diag, o, ws.zeta)
-    o = put_k(diag, o, ws.alpha)
+    vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
+    put_k(u_out, 0, vec[U])
+    o = put_k(diag, 0, rows4[S_ROW])
+    o = put_k(diag, o, rows4[W_ROW])
+    o = put_k(diag, o, rows4[ZETA])
+    o = put_k(diag, o, rows3[ALPHA])
     o = put_k(diag, o, gamma)
-    o = put_k(diag, o, ws.dgamma)
-    o = put_k(diag, o, ws.y)
-    o = put_k(diag, o, ws.d_hat)
+    o = put_k(diag, o, rows3[DGAMMA])
+    o = put_k(diag, o, rows3[Y_ROW])
+    o = put_k(diag, o, vec[D_HAT])
     o = put_k(diag, o, z)
     diag[o] = beta
-    gamma_next, z_next = ws.gamma_next, ws.z_next
+    gamma_next, z_next = rows3[GAMMA_NEXT], vec[Z_NEXT]
     for i in range(z.shape[0]):
         for j in range(3):
             gamma[j, i] = gamma_next[j, i]
