@@ -113,6 +113,76 @@ def test_paper_law_kernel_is_bit_identical(kind, n):
             np.testing.assert_array_equal(g, r)
 
 
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_into_kernels_overwrite_dirty_buffers_as_their_returning_forms_return(n):
+    """Each `_into` kernel, compiled and not, writes into NaN-filled (and then into reused)
+    buffers exactly the bits its returning form returns: no output relies on a fresh or
+    zeroed array, which the compiled paper law's one workspace per run needs."""
+    rng = np.random.default_rng(30 + n)
+    c = dyn.ChainModel.from_params(random_params(rng, n)).arrays
+    obs = observers.ObserverParams(kind="exact", gain=3.0)
+    b = cons.ConstantBounds(n=n).evaluate(0.0)
+    gains = paper.PaperGains(n=n)
+
+    def dirty(*shapes):
+        return tuple(np.full(shape, np.nan) for shape in shapes)
+
+    for _ in range(2):
+        x = 0.2 * random_state(rng, n)
+        q, dq = x[:n], x[n:2 * n]
+        M, C, G = dyn.mass_matrix_k(c, q), dyn.coriolis_k(c, q, dq), dyn.gravity_k(c, q)
+        rhs, noise = rng.normal(size=n), rng.normal(size=4 * n) * 1e-3
+        step = np.where(rng.random(4 * n) < 0.5, 1e-3, 0.0)
+        v = cons.constrained_quantities_k(x, rng.normal(size=n) * 0.1)
+        nn, n1 = (n, n), (n,)
+        cases = [
+            (dyn.mass_matrix_into_k, (c.D, c.inertia_sum, q), dirty(n1, nn, nn), M),
+            (dyn.coriolis_into_k, (c.D, c.sign, q, dq), dirty(n1, nn, nn, (n, n, n), nn), C),
+            (dyn.gravity_into_k, (c.cos0, c.sin0, c.gravity, c.E, q), dirty(n1, n1), G),
+            (dyn.solve_spd_into_k, (M, rhs), dirty(nn, n1), dyn.solve_spd_k(M, rhs)),
+            (dyn.cumulative_into_k, (q,), dirty(n1), dyn.cumulative_k(q)),
+            (observers.estimate_into_k, (0, obs.gain, rhs, M, dq), dirty(n1),
+             np.zeros(n)),
+            (observers.estimate_into_k, (obs.code, obs.gain, rhs, M, dq), dirty(n1),
+             observers.estimate_k(obs.code, obs.gain, rhs, M, dq)),
+            (observers.observer_input_into_k, (0, 1.0, c.K, x, M, C, G), dirty(n1),
+             np.zeros(n)),
+            (observers.observer_input_into_k, (obs.code, obs.gain, c.K, x, M, C, G),
+             dirty(n1), observers.observer_input_k(c, obs.code, obs.gain, x, M, C, G)),
+            (observers.advance_into_k, (rhs, G, 0.9, obs.gain), dirty(n1),
+             observers.advance_k(rhs, G, 0.9, obs.gain)),
+            (cons.margins_into_k, (v, b.lower, b.upper), dirty((4, n)),
+             cons.margins_k(v, b.lower, b.upper)),
+            (sensors.measure_into_k, (x, noise, step), dirty((4 * n,)),
+             sensors.measure_k(x, noise, step)),
+            (paper.sdf_into_k, (v, b.lower, b.upper, b.d_lower, b.d_upper),
+             dirty((4, n), (4, n), (4, n), (4, n)),
+             paper.sdf_k(v, b.lower, b.upper, b.d_lower, b.d_upper)),
+        ]
+        for func, args, outs, want in cases:
+            for f in (func, compiled.jit(func)):
+                f(*args, *outs)
+                f(*args, *outs)  # the same buffers again
+                got = outs[-1] if func is not paper.sdf_into_k else outs
+                np.testing.assert_array_equal(got, want, err_msg=func.__name__)
+        law_args = (x, rng.normal(size=n) * 0.1, rng.normal(size=n) * 0.1, b.lower, b.upper,
+                    b.d_lower, b.d_upper, 1.3, rng.normal(size=(3, n)) * 0.01,
+                    rng.normal(size=n), gains.k, gains.r, gains.l, gains.omega, gains.lam, c,
+                    obs.code, obs.gain, obs.decay(1e-3), 1e-3)
+        want = paper.paper_law_k(*law_args)
+        ws = paper.PaperWorkspace(*(np.full_like(a, np.nan) for a in paper.paper_workspace_k(n)))
+        for f in (paper.paper_law_into_k, compiled.jit(paper.paper_law_into_k)):
+            f(*law_args, ws)
+            f(*law_args, ws)
+            vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
+            got = (vec[paper.U], rows3[paper.GAMMA_NEXT], vec[paper.Z_NEXT],
+                   rows4[paper.S_ROW], rows4[paper.W_ROW], rows4[paper.ZETA],
+                   rows3[paper.ALPHA], rows3[paper.DGAMMA], rows3[paper.Y_ROW],
+                   vec[paper.D_HAT])
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(g, w)
+
+
 def test_twins_are_keyed_by_the_source_of_every_kernel_they_call():
     key = compiled.source_key(paper.paper_law_k)
     assert key == compiled.source_key(paper.paper_law_k)

@@ -144,3 +144,32 @@ def test_tip_force_plants_agree_to_first_order_in_dt(tmp_path):
         gaps.append(np.max(np.abs(a["x"] - b["x"])))
     orders = np.log2(np.array(gaps[:-1]) / np.array(gaps[1:]))
     np.testing.assert_allclose(orders, 1.0, atol=0.1)
+
+
+def test_allocate_for_the_grid_leaves_exactly_the_grid_arrays_unfilled():
+    """prepare's allocate(grid=True) + fill_time_grid gives the same arrays, bit for bit and NaN
+    for NaN, as NaN-filled arrays + fill_time_grid: every row the loop writes (x, y, u, d,
+    margin, the diagnostics) starts NaN, so the rows a stopped run never reaches stay NaN."""
+    from fjmj import runner
+    from fjmj.controllers import paper
+
+    scen = load_scenario(str(Path(__file__).resolve().parent.parent / "scenarios" / "suite"
+                             / "funnel.toml"))
+    shapes = paper.PaperController(paper.PaperGains(n=2), dyn.ChainModel.from_params(
+        scen.params)).diagnostic_shapes()
+    steps = 500
+    filled = []
+    for grid in (False, True):
+        arrays, diag = runner.allocate(steps, 2, shapes, flat=True, grid=grid)
+        runner.fill_time_grid(arrays, steps, 1e-3, reference=scen.reference,
+                              constraints=scen.constraints, disturbance=scen.disturbance(),
+                              tip_force_parts=scen.tip_forces)
+        filled.append((arrays, diag))
+    (a, diag_a), (b, diag_b) = filled
+    assert list(a) == list(b)
+    for key in a:
+        assert a[key].tobytes() == b[key].tobytes(), key
+    assert diag_a.tobytes() == diag_b.tobytes()
+    for key in ("x", "y", "u", "d", "margin"):
+        assert np.all(np.isnan(b[key])), key
+    assert np.all(np.isnan(diag_b))

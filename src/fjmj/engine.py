@@ -53,7 +53,9 @@ class CompiledLaw(NamedTuple):
             advances `state` in place and returns how many diagnostic values it wrote
             (`check_law` compares that with the runner's width before the loop: compiled code
             does no bounds checks).
-        params: tuple of the law's constants (arrays, floats, ints, `ChainArrays`).
+        params: tuple of the law's constants (arrays, floats, ints, `ChainArrays`), and any
+            scratch arrays its step overwrites at every step (the paper law's
+            `PaperWorkspace`: built once per run, so the compiled step allocates nothing).
         state: tuple of arrays, the law's state, updated in place.
         table: (steps, m) values that depend only on t, one row per control step.
     """
