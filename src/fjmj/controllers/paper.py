@@ -24,10 +24,10 @@ import numpy as np
 from fjmj import dynamics as dyn
 from fjmj import observers
 from fjmj.compiled import kernel, put_k
-from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_k
+from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_into_k
 from fjmj.controllers.gains import positive_table as _rows
-from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, solve_spd_k
-from fjmj.observers import advance_k, estimate_k, observer_input_k
+from fjmj.dynamics import coriolis_into_k, gravity_into_k, mass_matrix_into_k, solve_spd_into_k
+from fjmj.observers import advance_into_k, estimate_into_k, observer_input_into_k
 
 SECTION4_K = np.array([[2.5, 2.5], [4.5, 4.5], [0.1, 0.15], [5.0, 25.0]])
 
@@ -87,14 +87,10 @@ class SDF(NamedTuple):
     h: np.ndarray  # (4, n) h_j = (F_j1 + v)(F_j2 - v)
 
 
-@kernel
-def sdf_k(v, F1, F2, dF1, dF2):
-    """Eq. (6) on (4, n) arrays, element by element: s, μ, ν, h (see `sdf`)."""
+@kernel(inline=True)
+def sdf_into_k(v, F1, F2, dF1, dF2, s, mu, nu, h):
+    """Eq. (6) (see `sdf_k`) into s, mu, nu, h, each v's shape (4, n); returns them."""
     rows, n = v.shape
-    s = np.empty((rows, n))
-    mu = np.empty((rows, n))
-    nu = np.empty((rows, n))
-    h = np.empty((rows, n))
     for j in range(rows):
         for i in range(n):
             vi, a, b, da, db = v[j, i], F1[j, i], F2[j, i], dF1[j, i], dF2[j, i]
@@ -105,6 +101,13 @@ def sdf_k(v, F1, F2, dF1, dF2):
             mu[j, i] = (a * b + vi * vi) / h2
             nu[j, i] = -((da * b + a * db + (db - da) * vi) * vi) / h2
     return s, mu, nu, h
+
+
+@kernel
+def sdf_k(v, F1, F2, dF1, dF2):
+    """Eq. (6) on (4, n) arrays, element by element: s, μ, ν, h (see `sdf`)."""
+    return sdf_into_k(v, F1, F2, dF1, dF2, np.empty(v.shape), np.empty(v.shape),
+                      np.empty(v.shape), np.empty(v.shape))
 
 
 def sdf(values: np.ndarray, bounds: Bounds) -> SDF:
@@ -125,22 +128,17 @@ def scaling(gains: PaperGains, t: float | np.ndarray) -> tuple:
     return beta, dbeta
 
 
-@kernel
+@kernel(inline=True)
 def filter_rate(a, gamma, beta, omega):
     """Eq. (9) with erratum 6: γ̇ = [β(a - γ)]³ / ω, where a = α_{j-1}/h_j."""
     e = beta * (a - gamma)
     return e * e * e / omega
 
 
-@kernel
-def filter_advance(a, gamma, beta, omega, dt):
-    """Exact solution of eq. (9) over dt with a and β held, element by element.
-
-    With e = γ - a, ė = -(β³/ω) e³, so e(dt) = e / sqrt(1 + 2 β³ e² dt / ω): it shrinks
-    monotonically for every step size.
-    """
+@kernel(inline=True)
+def filter_advance_into(a, gamma, beta, omega, dt, out):
+    """`filter_advance` into out (a's shape); returns out."""
     rows, n = a.shape
-    out = np.empty((rows, n))
     beta3 = beta * beta * beta
     for j in range(rows):
         for i in range(n):
@@ -150,9 +148,63 @@ def filter_advance(a, gamma, beta, omega, dt):
 
 
 @kernel
-def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
-                k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt):
-    """The law on arrays (see `paper_law`): eqs. (6)-(36) and one step of filters and NDO.
+def filter_advance(a, gamma, beta, omega, dt):
+    """Exact solution of eq. (9) over dt with a and β held, element by element.
+
+    With e = γ - a, ė = -(β³/ω) e³, so e(dt) = e / sqrt(1 + 2 β³ e² dt / ω): it shrinks
+    monotonically for every step size.
+    """
+    return filter_advance_into(a, gamma, beta, omega, dt, np.empty(a.shape))
+
+
+class PaperWorkspace(NamedTuple):
+    """Every array one evaluation of the law writes (`paper_law_into_k`), for n joints, packed
+    by shape into five arrays (compiled, each array a kernel binds costs a reference count, so
+    five arrays cost less than twenty-seven); the rows are named by the `VEC`, `ROWS3`,
+    `ROWS4` and `SQUARE` indices below.
+
+    `paper_workspace_k` builds one; the compiled path keeps one for the whole run, so its
+    steps allocate nothing, and `paper_law_k` builds a fresh one per call.
+
+    Attributes:
+        vec: (9, n) rows u (N·m), z_next (the observer state at t + dt), d_hat (N·m), G(q),
+            rhs = -C q̇ - G - K q + d̂ and Γ1 = M⁻¹ rhs (eq. (22)), A2 (eq. (24) before M/K),
+            r_obs (the observer's input r(x)) and psi (scratch of M, C and G).
+        rows3: (5, 3, n) gamma_next (γ at t + dt), alpha (α_{j-1}), dgamma (γ̇_j), y (eq.
+            (11)) and a = α_{j-1}/h_j.
+        rows4: (7, 4, n) s, w, zeta (eqs. (6), (8), (10)), v (the constrained quantities),
+            mu, nu and h (eq. (6)).
+        square: (5, n, n) M(q), C(q, q̇), and the scratch S, X (of M and C) and A (of the
+            solve).
+        dM: (n, n, n) dM/dq (scratch of C).
+    """
+
+    vec: np.ndarray
+    rows3: np.ndarray
+    rows4: np.ndarray
+    square: np.ndarray
+    dM: np.ndarray
+
+
+#: Rows of `PaperWorkspace.vec`, `.rows3`, `.rows4` and `.square`, in that order.
+U, Z_NEXT, D_HAT, G_ROW, RHS, GAMMA1, A2_ROW, R_OBS, PSI = range(9)
+GAMMA_NEXT, ALPHA, DGAMMA, Y_ROW, A_ROW = range(5)
+S_ROW, W_ROW, ZETA, V_ROW, MU, NU, H_ROW = range(7)
+M_SQ, C_SQ, S_SQ, X_SQ, A_SQ = range(5)
+
+
+@kernel
+def paper_workspace_k(n):
+    """A `PaperWorkspace` for n joints (uninitialised arrays)."""
+    return PaperWorkspace(np.empty((9, n)), np.empty((5, 3, n)), np.empty((7, 4, n)),
+                          np.empty((5, n, n)), np.empty((n, n, n)))
+
+
+@kernel(inline=True)
+def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
+                     k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws):
+    """The law on arrays (see `paper_law`): eqs. (6)-(36) and one step of filters and NDO,
+    written into the `PaperWorkspace` ws (which it returns).
 
     Args (shapes with n joints): x (4n,); x_d, dx_d (n,); the bounds (4, n); beta = β(t);
     gamma (3, n), z (n,) the state; k, r, l (4, n), om (3, n), lam the gains; c the chain's
@@ -163,25 +215,31 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
     compiled twin makes few temporary arrays); the terms that couple the joints (C q̇ in Γ1,
     τ², α2 = M A2 / K) are sums over j in order from 0.
 
-    Returns:
-        u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
-        (3, n), d_hat (n,).
+    Its results (u (n,); γ, z at t + dt; the diagnostics s, w, zeta (4, n), alpha, dgamma, y
+    (3, n), d_hat (n,)) are rows of ws (see `PaperWorkspace`), among its temporaries.
     """
     n = x_d.shape[-1]
     q = x[:n]
     dq = x[n : 2 * n]
     theta = x[2 * n : 3 * n]
     dtheta = x[3 * n :]
-    M = mass_matrix_k(c, q)
-    C = coriolis_k(c, q, dq)
-    G = gravity_k(c, q)
-    d_hat = estimate_k(obs_kind, obs_gain, z, M, dq)
+    # Every array is bound once, here (compiled, each binding is a reference count).
+    vec, rows3, rows4, square, dM = ws
+    u, z_next, d_hat, G, rhs = vec[U], vec[Z_NEXT], vec[D_HAT], vec[G_ROW], vec[RHS]
+    Gamma1, A2, r_obs, psi = vec[GAMMA1], vec[A2_ROW], vec[R_OBS], vec[PSI]
+    gamma_next, alpha, dgamma = rows3[GAMMA_NEXT], rows3[ALPHA], rows3[DGAMMA]
+    y, a = rows3[Y_ROW], rows3[A_ROW]
+    s, w, zeta, v = rows4[S_ROW], rows4[W_ROW], rows4[ZETA], rows4[V_ROW]
+    mu, nu, h = rows4[MU], rows4[NU], rows4[H_ROW]
+    M, C, S, X, A = square[M_SQ], square[C_SQ], square[S_SQ], square[X_SQ], square[A_SQ]
+    D, K, B, J = c.D, c.K, c.B, c.J
+    mass_matrix_into_k(D, c.inertia_sum, q, psi, X, M)
+    coriolis_into_k(D, c.sign, q, dq, psi, S, X, dM, C)
+    gravity_into_k(c.cos0, c.sin0, c.gravity, c.E, q, psi, G)
+    estimate_into_k(obs_kind, obs_gain, z, M, dq, d_hat)
 
-    s, mu, nu, h = sdf_k(constrained_quantities_k(x, x_d), lower, upper, d_lower,
-                         d_upper)  # eq. (6)
-    w = np.empty((4, n))
-    zeta = np.empty((4, n))
-    rhs = np.empty(n)
+    constrained_quantities_into_k(x, x_d, v)
+    sdf_into_k(v, lower, upper, d_lower, d_upper, s, mu, nu, h)  # eq. (6)
     for i in range(n):
         for j in range(4):
             w[j, i] = s[j, i] if j == 0 else s[j, i] - gamma[j - 1, i]  # eq. (8)
@@ -189,20 +247,16 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         cq = C[i, 0] * dq[0]
         for j in range(1, n):
             cq = cq + C[i, j] * dq[j]
-        rhs[i] = -cq - G[i] - c.K[i] * q[i] + d_hat[i]
+        rhs[i] = -cq - G[i] - K[i] * q[i] + d_hat[i]
     lam2 = lam * lam
     # The joint-coupled terms of step 2: Γ1 (eq. (22)) and τ² = |h3 w3|² (eq. (24)).
-    Gamma1 = solve_spd_k(M, rhs)
+    solve_spd_into_k(M, rhs, A, Gamma1)
     tau2 = 0.0
     for i in range(n):
         tau = h[2, i] * w[2, i]
         tau2 = tau * tau if i == 0 else tau2 + tau * tau
 
     # Per joint i (scalars, row j - 1 of every array): a_j = α_{j-1}/h_j, γ̇_j of eq. (9).
-    alpha = np.empty((3, n))
-    dgamma = np.empty((3, n))
-    a = np.empty((3, n))
-    A2 = np.empty(n)
     for i in range(n):
         mu1, mu2 = mu[0, i], mu[1, i]
         # Step 1, eqs. (17)-(18).
@@ -217,14 +271,12 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         A2[i] = (-(k[1, i] + r[1, i] * Phi2 + l[1, i] * Psi2
                    + (mu1 * mu1) * (w[0, i] * w[0, i]) * (h[1, i] * h[1, i]))
                  * zeta[1, i] / mu2 - beta * mu2 * zeta[1, i] * tau2)
-    u = np.empty(n)
-    y = np.empty((3, n))
     for i in range(n):
         mu3, mu4 = mu[2, i], mu[3, i]
         MA2 = M[i, 0] * A2[0]
         for j in range(1, n):
             MA2 = MA2 + M[i, j] * A2[j]
-        alpha[1, i] = MA2 / c.K[i]  # eq. (24), K diagonal
+        alpha[1, i] = MA2 / K[i]  # eq. (24), K diagonal
         a[1, i] = alpha[1, i] / h[2, i]
         dgamma[1, i] = filter_rate(a[1, i], gamma[1, i], beta, om[1, i])  # eq. (9), j = 3
         # Step 3, eqs. (29)-(31).
@@ -234,20 +286,36 @@ def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
         a[2, i] = alpha[2, i] / h[3, i]
         dgamma[2, i] = filter_rate(a[2, i], gamma[2, i], beta, om[2, i])  # eq. (9), j = 4
         # Step 4, eqs. (34)-(36).
-        Gamma2 = (-c.B[i] * dtheta[i] + c.K[i] * (q[i] - theta[i])) / c.J[i]
+        Gamma2 = (-B[i] * dtheta[i] + K[i] * (q[i] - theta[i])) / J[i]
         Phi4 = (mu4 * mu4) * (Gamma2 * Gamma2)
         Psi4 = nu[3, i] * nu[3, i] + dgamma[2, i] * dgamma[2, i] + lam2 * (w[3, i] * w[3, i])
         A4 = (-(k[3, i] + r[3, i] * Phi4 + l[3, i] * Psi4
                 + (mu3 * mu3) * (w[2, i] * w[2, i]) * (h[3, i] * h[3, i]))
               * zeta[3, i] / mu4)
-        u[i] = c.J[i] * A4
+        u[i] = J[i] * A4
         for j in range(3):
             y[j, i] = gamma[j, i] - a[j, i]  # eq. (11)
 
-    gamma_next = filter_advance(a, gamma, beta, om, dt)
-    r_obs = observer_input_k(c, obs_kind, obs_gain, x, M, C, G)
-    z_next = advance_k(z, r_obs, decay, obs_gain)
-    return u, gamma_next, z_next, s, w, zeta, alpha, dgamma, y, d_hat
+    filter_advance_into(a, gamma, beta, om, dt, gamma_next)
+    observer_input_into_k(obs_kind, obs_gain, K, x, M, C, G, r_obs)
+    advance_into_k(z, r_obs, decay, obs_gain, z_next)
+
+
+@kernel
+def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
+                k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt):
+    """`paper_law_into_k` into a fresh workspace (the arguments are the same, without ws).
+
+    Returns:
+        u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
+        (3, n), d_hat (n,).
+    """
+    ws = paper_workspace_k(x_d.shape[-1])
+    paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, k, r, l, om,
+                     lam, c, obs_kind, obs_gain, decay, dt, ws)
+    vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
+    return (vec[U], rows3[GAMMA_NEXT], vec[Z_NEXT], rows4[S_ROW], rows4[W_ROW], rows4[ZETA],
+            rows3[ALPHA], rows3[DGAMMA], rows3[Y_ROW], vec[D_HAT])
 
 
 def paper_law(
@@ -296,33 +364,37 @@ def paper_law(
     return u, PaperState(gamma=gamma, z=z), diag
 
 
-@kernel
+@kernel(inline=True)
 def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out, diag):
     """`paper_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
 
     table = (β(t),); params = (k, r, l, ω, λ, chain, observer kind, observer gain, decay,
-    dt); state = (γ, z), advanced in place; diag gets the diagnostics in the order of
+    dt, workspace): the `PaperWorkspace` is the run's scratch, overwritten at every step;
+    state = (γ, z), advanced in place; diag gets the diagnostics in the order of
     DIAGNOSTIC_SHAPES. Returns the diagnostic width written.
     """
-    k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt = params
+    k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws = params
     gamma, z = state
     beta = table[0]
-    u, gamma_next, z_next, s, w, zeta, alpha, dgamma, yy, d_hat = paper_law_k(
-        y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z, k, r, l, om, lam, c,
-        obs_kind, obs_gain, decay, dt)
-    u_out[:] = u
-    o = put_k(diag, 0, s)
-    o = put_k(diag, o, w)
-    o = put_k(diag, o, zeta)
-    o = put_k(diag, o, alpha)
+    paper_law_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z, k, r,
+                     l, om, lam, c, obs_kind, obs_gain, decay, dt, ws)
+    vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
+    put_k(u_out, 0, vec[U])
+    o = put_k(diag, 0, rows4[S_ROW])
+    o = put_k(diag, o, rows4[W_ROW])
+    o = put_k(diag, o, rows4[ZETA])
+    o = put_k(diag, o, rows3[ALPHA])
     o = put_k(diag, o, gamma)
-    o = put_k(diag, o, dgamma)
-    o = put_k(diag, o, yy)
-    o = put_k(diag, o, d_hat)
+    o = put_k(diag, o, rows3[DGAMMA])
+    o = put_k(diag, o, rows3[Y_ROW])
+    o = put_k(diag, o, vec[D_HAT])
     o = put_k(diag, o, z)
     diag[o] = beta
-    gamma[:] = gamma_next
-    z[:] = z_next
+    gamma_next, z_next = rows3[GAMMA_NEXT], vec[Z_NEXT]
+    for i in range(z.shape[0]):
+        for j in range(3):
+            gamma[j, i] = gamma_next[j, i]
+        z[i] = z_next[i]
     return o + 1
 
 
@@ -424,7 +496,7 @@ class PaperController:
         g, obs = self.gains, self.gains.observer
         beta, _ = scaling(g, np.asarray(t, dtype=np.float64))
         params = (g.k, g.r, g.l, g.omega, float(g.lam), self.model.arrays, obs.code,
-                  float(obs.gain), obs.decay(dt), float(dt))
+                  float(obs.gain), obs.decay(dt), float(dt), paper_workspace_k(self.model.n))
         state = (self.state.gamma.copy(), self.state.z.copy())
         return CompiledLaw(name="the paper law", step=paper_step_k, params=params, state=state,
                            table=np.ascontiguousarray(beta).reshape(-1, 1))
