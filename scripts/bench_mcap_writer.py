@@ -8,6 +8,7 @@ older checkout too (``PYTHONPATH=<checkout>/src``), which is how docs/recording.
 protobuf messages with the JSON ones they replaced. Usage:
 
     .venv/bin/python scripts/bench_mcap_writer.py [--repeats 7] [--scenario PATH]
+        [--zstd-level L]
 """
 
 from __future__ import annotations
@@ -36,7 +37,15 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper_2link.toml"))
+    parser.add_argument("--zstd-level", type=int, default=None,
+                        help="compress at this level instead of the recorder's ZSTD_LEVEL")
     args = parser.parse_args()
+    if args.zstd_level is not None:
+        from fjmj.recording import mcap_writer
+
+        if not hasattr(mcap_writer, "ZSTD_LEVEL"):
+            parser.error("--zstd-level: this checkout's recorder has a fixed level (3)")
+        mcap_writer.ZSTD_LEVEL = args.zstd_level
     scen = load_scenario(args.scenario, overrides=[f"run.duration={args.duration}"])
     result = scen.simulate()
     ctrl = scen.build_controller()

@@ -116,6 +116,38 @@ def _shared(fd: int) -> mmap.mmap:
     return mmap.mmap(fd, os.fstat(fd).st_size)
 
 
+class _beside:
+    """``with _beside(fn, *args) as side:`` runs fn(*args) on a thread while the body runs and
+    joins it at the end of the block (its return value is then ``side.result``), raising what
+    fn raised (fn None: nothing). The end of a run: the run's
+    process waits and its core is free, and the MCAP's and the .rrd's last block and summary
+    release the GIL for most of their work (zstd, CRCs, fsync, Rerun's encoder), so they are
+    finished side by side. During the run they take turns on the writer's core instead (two
+    threads there would only slow the loop on the other core)."""
+
+    def __init__(self, fn, *args) -> None:
+        self.fn, self.args, self.error, self.result = fn, args, None, None
+        self.thread = None if fn is None else threading.Thread(target=self._run,
+                                                               name="fjmj-writer-beside")
+
+    def _run(self) -> None:
+        try:
+            self.result = self.fn(*self.args)
+        except BaseException as exc:
+            self.error = exc
+
+    def __enter__(self):
+        if self.thread is not None:
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.thread is not None:
+            self.thread.join()
+            if self.error is not None and exc[0] is None:
+                raise self.error
+
+
 def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
             total_steps: int) -> bool:
     """Write one recording as the run's messages say; False once the run's process is gone
@@ -159,10 +191,12 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                     block = {key: arr[written - start:] for key, arr in block.items()}
                     rows, start = max(0, start + rows - written), written
                 if rows > 0:
-                    if mcap_writer is not None:
-                        mcap_writer.write_rows(block, start)
+                    last = start + rows >= total_steps
                     if rrd_writer is not None:
                         rrd_writer.add(block, start)  # a copy: the slot is handed back below
+                    with _beside(rrd_writer.send if last and rrd_writer else None):
+                        if mcap_writer is not None:
+                            mcap_writer.write_rows(block, start)
                     written = start + rows
                 if kind == "block":
                     conn.send(("free", slot))
@@ -177,8 +211,9 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
             elif kind == "close":
                 _, result_metadata, status, text = message
                 began = time.perf_counter()
-                paths = (mcap_writer.close(result_metadata) if mcap_writer else None,
-                         rrd_writer.close(status, text) if rrd_writer else None)
+                with _beside(rrd_writer and rrd_writer.close, status, text) as rrd_close:
+                    mcap_path = mcap_writer.close(result_metadata) if mcap_writer else None
+                paths = (mcap_path, rrd_close.result)
                 writers.clear()
                 busy += time.perf_counter() - began
                 conn.send(("closed", *paths, busy))

@@ -27,7 +27,7 @@ BLOCK_SCHEMA = "fjmj.ColumnBlock"
 BLOCK_ENCODING = "fjmj.f64le-columns"  # custom: header + column-major float64 (see schema)
 BLOCK_HEADER = struct.Struct("<QII")  # first step index, rows, columns
 CHUNK_SIZE = 64 * 1024 * 1024  # bytes; large, so chunks end only where the recorder flushes
-ZSTD_LEVEL = 1  # float64 columns: level 1 writes 2 % more bytes than 3 for less CPU
+ZSTD_LEVEL = -1  # zstd fast level: float64 columns compress 2.0x (level 3: 2.15x), 1/4 of the CPU
 PARTIAL_SUFFIX = ".partial"
 
 

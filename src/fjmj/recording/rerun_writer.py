@@ -266,13 +266,16 @@ class RrdWriter:
         self.add(block, start)
         self.send(at_least=self.batch_steps)
 
-    def add(self, block: dict[str, np.ndarray], start: int) -> None:
-        """Keep a copy of a block (steps start, start + 1, …) to send later; blocks are added in
-        order."""
+    def copy(self, block: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A copy of the arrays of `block` the recording reads."""
+        return {key: np.array(arr) for key, arr in block.items() if key in self._keys}
+
+    def add(self, block: dict[str, np.ndarray], start: int, *, copy: bool = True) -> None:
+        """Keep a block (steps start, start + 1, …) to send later, a copy of it unless `copy`
+        is False (the caller hands it over); blocks are added in order."""
         if not self._waiting:
             self._waiting_start = start
-        self._waiting.append({key: np.array(arr) for key, arr in block.items()
-                              if key in self._keys})
+        self._waiting.append(self.copy(block) if copy else block)
         self._waiting_steps += len(block["t"])
 
     def send(self, *, at_least: int = 0) -> None:
