@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import threading
 import time
 from pathlib import Path
 
@@ -56,6 +57,40 @@ PROTO_CHANNELS = {"/state": pb.State, "/reference": pb.Reference, "/control": pb
                   "/scene": pb.SceneUpdate}
 
 
+class _Syncer:
+    """Data of a file synced to the disk on a thread after each block (`request`), so each
+    block is on the disk soon after it is written, and the fsync that finishes the file waits
+    only for the last block and the summary, not for the whole run."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self._wanted = threading.Event()
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name="fjmj-mcap-sync", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        sync = getattr(os, "fdatasync", os.fsync)
+        while True:
+            self._wanted.wait()
+            self._wanted.clear()
+            if self._stopping:
+                return
+            try:
+                sync(self.fd)
+            except OSError:  # the file's own fsync at close reports a real failure
+                return
+
+    def request(self) -> None:
+        self._wanted.set()
+
+    def stop(self) -> None:
+        """Wait for a sync in progress; no more after it."""
+        self._stopping = True
+        self._wanted.set()
+        self._thread.join()
+
+
 class McapRecorder:
     """Writes one run into ``path``.partial; `close` finishes the file and renames it.
 
@@ -92,9 +127,10 @@ class McapRecorder:
         self.writer.add_message(topics["/scene"], log_time=0, publish_time=0,
                                 data=foxglove.arm_scene(params).SerializeToString())
         self.writer.flush()
+        self._syncer = _Syncer(self._file.fileno())
 
     def _channel(self, topic: str, cls: type) -> int:
-        """A protobuf channel, its schema the FileDescriptorSet of `cls` (once per class)."""
+        """A protobuf channel, its schema the FileDescriptorSet of `cls`."""
         sid = self.writer.register_schema(cls.DESCRIPTOR.full_name, "protobuf",
                                           pb.schema_data(cls))
         return self.writer.register_channel(topic, "protobuf", sid)
@@ -126,6 +162,7 @@ class McapRecorder:
         self.writer.add_messages(channels, times, messages, sequences)
         self._blocks += 1
         self.writer.flush()
+        self._syncer.request()
         self.block_time += time.perf_counter() - began
 
     @staticmethod
@@ -138,6 +175,7 @@ class McapRecorder:
         self.writer.add_metadata("fjmj.result", result_metadata)
         self.writer.finish()
         self._file.flush()
+        self._syncer.stop()
         os.fsync(self._file.fileno())
         self._file.close()
         os.replace(self.partial, self.path)
@@ -146,4 +184,5 @@ class McapRecorder:
     def abort(self) -> None:
         """Close the file without finishing it (it stays ``.partial``, recoverable)."""
         self.writer.flush()
+        self._syncer.stop()
         self._file.close()
