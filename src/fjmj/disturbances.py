@@ -234,7 +234,7 @@ class Sum:
         return out
 
 
-@kernel
+@kernel(inline=True)
 def joint_couple_wrenches(d, axes, link_bodies, parent_bodies, xfrc):
     """Write the torque couples of a joint-space disturbance into an xfrc_applied array.
 
@@ -257,7 +257,7 @@ def joint_couple_wrenches(d, axes, link_bodies, parent_bodies, xfrc):
                 xfrc[parent_bodies[i], 3 + a] -= d[i] * axes[i, a]
 
 
-@kernel
+@kernel(inline=True)
 def tip_wrenches(forces, levers, link_bodies, xfrc):
     """Forces (n, 3) N at the link tips as COM wrenches: force F, torque lever × F added.
 
