@@ -136,14 +136,16 @@ def filter_rate(a, gamma, beta, omega):
 
 
 @kernel(inline=True)
-def filter_advance_into(a, gamma, beta, omega, dt, out):
-    """`filter_advance` into out (a's shape); returns out."""
+def filter_advance_into(a, gamma, beta, omega, row0, dt, out):
+    """`filter_advance` into out (a's shape), with ω_j in row row0 + j of omega (the packed
+    gains of `pack_gains_k` hold it from `OMEGA0`); returns out."""
     rows, n = a.shape
     beta3 = beta * beta * beta
     for j in range(rows):
         for i in range(n):
             e = gamma[j, i] - a[j, i]
-            out[j, i] = a[j, i] + e / np.sqrt(1.0 + 2.0 * beta3 * e * e * dt / omega[j, i])
+            out[j, i] = a[j, i] + e / np.sqrt(1.0 + 2.0 * beta3 * e * e * dt
+                                              / omega[row0 + j, i])
     return out
 
 
@@ -154,7 +156,7 @@ def filter_advance(a, gamma, beta, omega, dt):
     With e = γ - a, ė = -(β³/ω) e³, so e(dt) = e / sqrt(1 + 2 β³ e² dt / ω): it shrinks
     monotonically for every step size.
     """
-    return filter_advance_into(a, gamma, beta, omega, dt, np.empty(a.shape))
+    return filter_advance_into(a, gamma, beta, omega, 0, dt, np.empty(a.shape))
 
 
 class PaperWorkspace(NamedTuple):
@@ -200,6 +202,25 @@ def paper_workspace_k(n):
                           np.empty((5, n, n)), np.empty((n, n, n)))
 
 
+#: First rows of k, r, l and ω in the packed gains (`pack_gains_k`), (15, n) in all.
+K0, R0, L0, OMEGA0 = 0, 4, 8, 12
+
+
+@kernel(inline=True)
+def pack_gains_k(k, r, l, om, out):
+    """k, r, l (4, n) and ω (3, n) into out (15, n), rows from K0, R0, L0 and OMEGA0 (one array
+    to bind per step instead of four); returns out."""
+    n = k.shape[1]
+    for i in range(n):
+        for j in range(4):
+            out[K0 + j, i] = k[j, i]
+            out[R0 + j, i] = r[j, i]
+            out[L0 + j, i] = l[j, i]
+        for j in range(3):
+            out[OMEGA0 + j, i] = om[j, i]
+    return out
+
+
 @kernel(inline=True)
 def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
                      k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws):
@@ -211,12 +232,35 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     `ChainArrays`; obs_kind, obs_gain the observer (`observers.KIND_CODES`); decay =
     e^{-c dt}; dt s.
 
+    It packs the gains (`pack_gains_k`) and runs `paper_law_packed_into_k`, the form the
+    compiled loop calls with gains packed once per run.
+    """
+    g = pack_gains_k(k, r, l, om, np.empty((15, k.shape[1])))
+    consts = (lam, c.cos0, c.sin0, c.gravity, obs_kind, obs_gain, decay, dt)
+    paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, g,
+                            consts, c.D, c.inertia_sum, c.sign, c.E, c.K, c.J, c.B, ws.vec,
+                            ws.rows3, ws.rows4, ws.square, ws.dM)
+    return ws
+
+
+@kernel(inline=True)
+def paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, g,
+                            consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4, square,
+                            dM):
+    """`paper_law_into_k` with the gains packed, g (15, n) of `pack_gains_k`; consts = (λ,
+    cos φ0, sin φ0, gravity, observer kind, observer gain, decay, dt) (numbers only); the
+    chain's arrays that the law reads (`ChainArrays` fields of the same names) and the
+    workspace's arrays (`PaperWorkspace` fields), each passed on its own: compiled, every
+    array a kernel binds costs a reference count per step, and a tuple one per array member.
+    (Python passes a call of more than 30 arguments as *args, which numba cannot inline.)
+
     Steps 1-4 are per joint, as the paper writes them, in loops over i on scalars (so the
     compiled twin makes few temporary arrays); the terms that couple the joints (C q̇ in Γ1,
     τ², α2 = M A2 / K) are sums over j in order from 0.
 
     Its results (u (n,); γ, z at t + dt; the diagnostics s, w, zeta (4, n), alpha, dgamma, y
-    (3, n), d_hat (n,)) are rows of ws (see `PaperWorkspace`), among its temporaries.
+    (3, n), d_hat (n,)) are rows of the workspace (see `PaperWorkspace`), among its
+    temporaries.
     """
     n = x_d.shape[-1]
     q = x[:n]
@@ -224,7 +268,7 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     theta = x[2 * n : 3 * n]
     dtheta = x[3 * n :]
     # Every array is bound once, here (compiled, each binding is a reference count).
-    vec, rows3, rows4, square, dM = ws
+    lam, cos0, sin0, gravity, obs_kind, obs_gain, decay, dt = consts
     u, z_next, d_hat, G, rhs = vec[U], vec[Z_NEXT], vec[D_HAT], vec[G_ROW], vec[RHS]
     Gamma1, A2, r_obs, psi = vec[GAMMA1], vec[A2_ROW], vec[R_OBS], vec[PSI]
     gamma_next, alpha, dgamma = rows3[GAMMA_NEXT], rows3[ALPHA], rows3[DGAMMA]
@@ -232,10 +276,9 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
     s, w, zeta, v = rows4[S_ROW], rows4[W_ROW], rows4[ZETA], rows4[V_ROW]
     mu, nu, h = rows4[MU], rows4[NU], rows4[H_ROW]
     M, C, S, X, A = square[M_SQ], square[C_SQ], square[S_SQ], square[X_SQ], square[A_SQ]
-    D, K, B, J = c.D, c.K, c.B, c.J
-    mass_matrix_into_k(D, c.inertia_sum, q, psi, X, M)
-    coriolis_into_k(D, c.sign, q, dq, psi, S, X, dM, C)
-    gravity_into_k(c.cos0, c.sin0, c.gravity, c.E, q, psi, G)
+    mass_matrix_into_k(D, inertia_sum, q, psi, X, M)
+    coriolis_into_k(D, sign, q, dq, psi, S, X, dM, C)
+    gravity_into_k(cos0, sin0, gravity, E, q, psi, G)
     estimate_into_k(obs_kind, obs_gain, z, M, dq, d_hat)
 
     constrained_quantities_into_k(x, x_d, v)
@@ -262,13 +305,13 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
         # Step 1, eqs. (17)-(18).
         Phi1 = mu1 * mu1 * (dx_d[i] * dx_d[i] + 2.0)
         Psi1 = nu[0, i] * nu[0, i] + lam2 * (w[0, i] * w[0, i])
-        alpha[0, i] = -(k[0, i] + r[0, i] * Phi1 + l[0, i] * Psi1) * zeta[0, i] / mu1
+        alpha[0, i] = -(g[K0, i] + g[R0, i] * Phi1 + g[L0, i] * Psi1) * zeta[0, i] / mu1
         a[0, i] = alpha[0, i] / h[1, i]
-        dgamma[0, i] = filter_rate(a[0, i], gamma[0, i], beta, om[0, i])  # eq. (9), j = 2
+        dgamma[0, i] = filter_rate(a[0, i], gamma[0, i], beta, g[OMEGA0, i])  # eq. (9), j = 2
         # Step 2, eqs. (22)-(25).
         Phi2 = 3.0 * (mu2 * mu2) + (Gamma1[i] * Gamma1[i]) * (mu2 * mu2)
         Psi2 = nu[1, i] * nu[1, i] + dgamma[0, i] * dgamma[0, i] + lam2 * (w[1, i] * w[1, i])
-        A2[i] = (-(k[1, i] + r[1, i] * Phi2 + l[1, i] * Psi2
+        A2[i] = (-(g[K0 + 1, i] + g[R0 + 1, i] * Phi2 + g[L0 + 1, i] * Psi2
                    + (mu1 * mu1) * (w[0, i] * w[0, i]) * (h[1, i] * h[1, i]))
                  * zeta[1, i] / mu2 - beta * mu2 * zeta[1, i] * tau2)
     for i in range(n):
@@ -278,25 +321,25 @@ def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, 
             MA2 = MA2 + M[i, j] * A2[j]
         alpha[1, i] = MA2 / K[i]  # eq. (24), K diagonal
         a[1, i] = alpha[1, i] / h[2, i]
-        dgamma[1, i] = filter_rate(a[1, i], gamma[1, i], beta, om[1, i])  # eq. (9), j = 3
+        dgamma[1, i] = filter_rate(a[1, i], gamma[1, i], beta, g[OMEGA0 + 1, i])  # eq. (9), j = 3
         # Step 3, eqs. (29)-(31).
         Phi3 = 2.0 * (mu3 * mu3)
         Psi3 = nu[2, i] * nu[2, i] + dgamma[1, i] * dgamma[1, i] + lam2 * (w[2, i] * w[2, i])
-        alpha[2, i] = -(k[2, i] + r[2, i] * Phi3 + l[2, i] * Psi3) * zeta[2, i] / mu3
+        alpha[2, i] = -(g[K0 + 2, i] + g[R0 + 2, i] * Phi3 + g[L0 + 2, i] * Psi3) * zeta[2, i] / mu3
         a[2, i] = alpha[2, i] / h[3, i]
-        dgamma[2, i] = filter_rate(a[2, i], gamma[2, i], beta, om[2, i])  # eq. (9), j = 4
+        dgamma[2, i] = filter_rate(a[2, i], gamma[2, i], beta, g[OMEGA0 + 2, i])  # eq. (9), j = 4
         # Step 4, eqs. (34)-(36).
         Gamma2 = (-B[i] * dtheta[i] + K[i] * (q[i] - theta[i])) / J[i]
         Phi4 = (mu4 * mu4) * (Gamma2 * Gamma2)
         Psi4 = nu[3, i] * nu[3, i] + dgamma[2, i] * dgamma[2, i] + lam2 * (w[3, i] * w[3, i])
-        A4 = (-(k[3, i] + r[3, i] * Phi4 + l[3, i] * Psi4
+        A4 = (-(g[K0 + 3, i] + g[R0 + 3, i] * Phi4 + g[L0 + 3, i] * Psi4
                 + (mu3 * mu3) * (w[2, i] * w[2, i]) * (h[3, i] * h[3, i]))
               * zeta[3, i] / mu4)
         u[i] = J[i] * A4
         for j in range(3):
             y[j, i] = gamma[j, i] - a[j, i]  # eq. (11)
 
-    filter_advance_into(a, gamma, beta, om, dt, gamma_next)
+    filter_advance_into(a, gamma, beta, g, OMEGA0, dt, gamma_next)
     observer_input_into_k(obs_kind, obs_gain, K, x, M, C, G, r_obs)
     advance_into_k(z, r_obs, decay, obs_gain, z_next)
 
@@ -368,17 +411,19 @@ def paper_law(
 def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out, diag):
     """`paper_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
 
-    table = (β(t),); params = (k, r, l, ω, λ, chain, observer kind, observer gain, decay,
-    dt, workspace): the `PaperWorkspace` is the run's scratch, overwritten at every step;
-    state = (γ, z), advanced in place; diag gets the diagnostics in the order of
-    DIAGNOSTIC_SHAPES. Returns the diagnostic width written.
+    table = (β(t),); params = (g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4,
+    square, dM) (`step_params`, the arguments of `paper_law_packed_into_k`): the gains packed
+    once per run (`pack_gains_k`), the numbers, the chain's arrays the law reads and the
+    `PaperWorkspace`'s arrays, the run's scratch, overwritten at every step; state = (γ, z),
+    advanced in place; diag gets the diagnostics in the order of DIAGNOSTIC_SHAPES. Returns
+    the diagnostic width written.
     """
-    k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws = params
+    g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4, square, dM = params
     gamma, z = state
     beta = table[0]
-    paper_law_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z, k, r,
-                     l, om, lam, c, obs_kind, obs_gain, decay, dt, ws)
-    vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
+    paper_law_packed_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z,
+                            g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4,
+                            square, dM)
     put_k(u_out, 0, vec[U])
     o = put_k(diag, 0, rows4[S_ROW])
     o = put_k(diag, o, rows4[W_ROW])
@@ -396,6 +441,17 @@ def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state
             gamma[j, i] = gamma_next[j, i]
         z[i] = z_next[i]
     return o + 1
+
+
+def step_params(gains: PaperGains, c: dyn.ChainArrays, dt: float) -> tuple:
+    """The params tuple of `paper_step_k` for one run (gains packed, a fresh workspace)."""
+    obs = gains.observer
+    n = gains.k.shape[1]
+    packed = pack_gains_k(gains.k, gains.r, gains.l, gains.omega, np.empty((15, n)))
+    consts = (float(gains.lam), float(c.cos0), float(c.sin0), float(c.gravity), obs.code,
+              float(obs.gain), obs.decay(dt), float(dt))
+    return (packed, consts, c.D, c.inertia_sum, c.sign, c.E, c.K, c.J, c.B,
+            *paper_workspace_k(n))
 
 
 def initial_state(
@@ -495,8 +551,7 @@ class PaperController:
         assert self.state is not None, "reset() first"
         g, obs = self.gains, self.gains.observer
         beta, _ = scaling(g, np.asarray(t, dtype=np.float64))
-        params = (g.k, g.r, g.l, g.omega, float(g.lam), self.model.arrays, obs.code,
-                  float(obs.gain), obs.decay(dt), float(dt), paper_workspace_k(self.model.n))
+        params = step_params(g, self.model.arrays, dt)
         state = (self.state.gamma.copy(), self.state.z.copy())
         return CompiledLaw(name="the paper law", step=paper_step_k, params=params, state=state,
                            table=np.ascontiguousarray(beta).reshape(-1, 1))
