@@ -102,8 +102,10 @@ def check_law(law: CompiledLaw, *, steps: int, n: int, width: int, first: tuple 
                            f"values, diagnostic_shapes() declares {width}")
 
 
-# Plants, as the kernel sees them: read(plant, x_out) and advance(plant, u, d, f_tip, q, tip)
-# -> 1 if MuJoCo raised a warning, else 0.
+# Plants, as the kernel sees them: read(plant, x_out) and advance(plant, u, d, f_tip, q, tip,
+# tip_chain) -> 1 if MuJoCo raised a warning, else 0. Compiled, each array in the plant tuple
+# costs a reference count each time read or advance binds it (twice a step), so the tuples
+# hold few arrays.
 
 
 @kernel(inline=True)
@@ -113,8 +115,9 @@ def analytic_read_k(plant, x_out):
 
 
 @kernel
-def analytic_advance_k(plant, u, d, f_tip, q, tip):
-    """`AnalyticPlant.step` with d + J_tipᵀ F held (the numpy path's set_* calls and step)."""
+def analytic_advance_k(plant, u, d, f_tip, q, tip, tip_chain):
+    """`AnalyticPlant.step` with d + J_tipᵀ F held (the numpy path's set_* calls and step);
+    the tip forces act through the plant's own chain (tip_chain is unused)."""
     c, x, dt, substeps = plant
     extra = np.zeros(d.shape[0])
     if tip:
@@ -127,31 +130,36 @@ def analytic_advance_k(plant, u, d, f_tip, q, tip):
     return 0
 
 
+#: Rows of the MuJoCo plant's (7, n) index array (`plant_kernels`).
+LINK_QPOS, LINK_DOF, ROTOR_QPOS, ROTOR_DOF, ACTUATOR, LINK_BODY, PARENT_BODY = range(7)
+
+
 @kernel(inline=True)
 def mujoco_read_k(plant, x_out):
     """(q, q̇, θ, θ̇) from qpos/qvel into x_out (4n,) (`MujocoPlant.state`)."""
     qpos = plant[4]
     qvel = plant[5]
-    link_qpos, link_dof, rotor_qpos, rotor_dof = plant[6], plant[7], plant[8], plant[9]
-    n = link_qpos.shape[0]
+    idx = plant[6]
+    n = idx.shape[1]
     for i in range(n):
-        x_out[i] = qpos[link_qpos[i]]
-        x_out[n + i] = qvel[link_dof[i]]
-        x_out[2 * n + i] = qpos[rotor_qpos[i]]
-        x_out[3 * n + i] = qvel[rotor_dof[i]]
+        x_out[i] = qpos[idx[LINK_QPOS, i]]
+        x_out[n + i] = qvel[idx[LINK_DOF, i]]
+        x_out[2 * n + i] = qpos[idx[ROTOR_QPOS, i]]
+        x_out[3 * n + i] = qvel[idx[ROTOR_DOF, i]]
 
 
 @kernel(inline=True)
-def mujoco_advance_k(plant, u, d, f_tip, q, tip):
-    """MujocoPlant's set_ctrl, set_joint_disturbance, set_tip_forces and step(forward=False)."""
+def mujoco_advance_k(plant, u, d, f_tip, q, tip, tip_chain):
+    """MujocoPlant's set_ctrl, set_joint_disturbance, set_tip_forces and step(forward=False);
+    tip_chain is the arm's chain (`plant_chain`, the same as MujocoPlant.chain)."""
     mj_step, model, data, substeps = plant[0], plant[1], plant[2], plant[3]
-    ctrl, actuators, xfrc, axes = plant[10], plant[11], plant[12], plant[13]
-    link_bodies, parent_bodies, c, warning = plant[14], plant[15], plant[16], plant[17]
-    for i in range(actuators.shape[0]):
-        ctrl[actuators[i]] = u[i]
-    joint_couple_wrenches(d, axes, link_bodies, parent_bodies, xfrc)
+    idx, ctrl, xfrc, axes, warning = plant[6], plant[7], plant[8], plant[9], plant[10]
+    for i in range(idx.shape[1]):
+        ctrl[idx[ACTUATOR, i]] = u[i]
+    link_bodies = idx[LINK_BODY]
+    joint_couple_wrenches(d, axes, link_bodies, idx[PARENT_BODY], xfrc)
     if tip:
-        tip_wrenches(f_tip, tip_levers_k(c, q), link_bodies, xfrc)
+        tip_wrenches(f_tip, tip_levers_k(tip_chain, q), link_bodies, xfrc)
     for _ in range(substeps):
         mj_step(model, data)
     for i in range(warning.shape[0]):
@@ -231,7 +239,7 @@ def run_steps_k(k0, k1, delay, ideal, noise, resolution, rows, law_params, law_s
                  table[k], law_params, law_state, u, diag_all[k])
         if not all_finite_k(u):
             return BAD_CONTROL, k
-        if advance(plant, u, signal, f_all[k], q, tip):
+        if advance(plant, u, signal, f_all[k], q, tip, tip_chain):
             return WARNED, k
     return RAN, k1
 
@@ -275,13 +283,12 @@ def plant_kernels(plant, substeps: int):
     if isinstance(plant, MujocoPlant):
         m, d = plant.model, plant.data
         i64 = np.int64
+        idx = np.ascontiguousarray(np.stack([  # rows LINK_QPOS .. PARENT_BODY
+            plant.link_qpos, plant.link_dof, plant.rotor_qpos, plant.rotor_dof,
+            plant.actuators, plant.link_bodies, plant.parent_bodies]).astype(i64))
         return (mujoco_read_k, mujoco_advance_k, (
-            mj_step_pointer(), m._address, d._address, int(substeps), d.qpos, d.qvel,
-            plant.link_qpos.astype(i64), plant.link_dof.astype(i64),
-            plant.rotor_qpos.astype(i64), plant.rotor_dof.astype(i64), d.ctrl,
-            plant.actuators.astype(i64), d.xfrc_applied, plant.axes,
-            plant.link_bodies.astype(i64), plant.parent_bodies.astype(i64), plant.chain,
-            plant.warning_counts))
+            mj_step_pointer(), m._address, d._address, int(substeps), d.qpos, d.qvel, idx,
+            d.ctrl, d.xfrc_applied, plant.axes, plant.warning_counts))
     return None
 
 
