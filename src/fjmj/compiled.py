@@ -139,3 +139,27 @@ def put_k(row, offset, a):
         row[i] = value
         i += 1
     return i
+
+
+
+@kernel(inline=True)
+def put_row2_k(row, offset, a, r):
+    """`put_k` of a[r] for a 2-D array a, without making the view a[r] (compiled, a view
+    costs a reference count); the next offset."""
+    i = offset
+    for c in range(a.shape[1]):
+        row[i] = a[r, c]
+        i += 1
+    return i
+
+
+@kernel(inline=True)
+def put_row3_k(row, offset, a, r):
+    """`put_k` of a[r] for a 3-D C-order array a, without making the view a[r]; the next
+    offset."""
+    i = offset
+    for b in range(a.shape[1]):
+        for c in range(a.shape[2]):
+            row[i] = a[r, b, c]
+            i += 1
+    return i

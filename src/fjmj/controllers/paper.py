@@ -23,7 +23,7 @@ import numpy as np
 
 from fjmj import dynamics as dyn
 from fjmj import observers
-from fjmj.compiled import kernel, put_k
+from fjmj.compiled import kernel, put_k, put_row2_k, put_row3_k
 from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_into_k
 from fjmj.controllers.gains import positive_table as _rows
 from fjmj.dynamics import coriolis_into_k, gravity_into_k, mass_matrix_into_k, solve_spd_into_k
@@ -269,11 +269,12 @@ def paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, 
     dtheta = x[3 * n :]
     # Every array is bound once, here (compiled, each binding is a reference count).
     lam, cos0, sin0, gravity, obs_kind, obs_gain, decay, dt = consts
-    u, z_next, d_hat, G, rhs = vec[U], vec[Z_NEXT], vec[D_HAT], vec[G_ROW], vec[RHS]
-    Gamma1, A2, r_obs, psi = vec[GAMMA1], vec[A2_ROW], vec[R_OBS], vec[PSI]
-    gamma_next, alpha, dgamma = rows3[GAMMA_NEXT], rows3[ALPHA], rows3[DGAMMA]
-    y, a = rows3[Y_ROW], rows3[A_ROW]
-    s, w, zeta, v = rows4[S_ROW], rows4[W_ROW], rows4[ZETA], rows4[V_ROW]
+    # Rows that no other kernel reads (u, A2, alpha, dgamma, y, w, zeta) are indexed in
+    # place: a row view is a reference count too.
+    z_next, d_hat, G, rhs = vec[Z_NEXT], vec[D_HAT], vec[G_ROW], vec[RHS]
+    Gamma1, r_obs, psi = vec[GAMMA1], vec[R_OBS], vec[PSI]
+    gamma_next, a = rows3[GAMMA_NEXT], rows3[A_ROW]
+    s, v = rows4[S_ROW], rows4[V_ROW]
     mu, nu, h = rows4[MU], rows4[NU], rows4[H_ROW]
     M, C, S, X, A = square[M_SQ], square[C_SQ], square[S_SQ], square[X_SQ], square[A_SQ]
     mass_matrix_into_k(D, inertia_sum, q, psi, X, M)
@@ -285,8 +286,9 @@ def paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, 
     sdf_into_k(v, lower, upper, d_lower, d_upper, s, mu, nu, h)  # eq. (6)
     for i in range(n):
         for j in range(4):
-            w[j, i] = s[j, i] if j == 0 else s[j, i] - gamma[j - 1, i]  # eq. (8)
-            zeta[j, i] = beta * w[j, i]  # eq. (10)
+            wj = s[j, i] if j == 0 else s[j, i] - gamma[j - 1, i]  # eq. (8)
+            rows4[W_ROW, j, i] = wj
+            rows4[ZETA, j, i] = beta * wj  # eq. (10)
         cq = C[i, 0] * dq[0]
         for j in range(1, n):
             cq = cq + C[i, j] * dq[j]
@@ -296,48 +298,60 @@ def paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, 
     solve_spd_into_k(M, rhs, A, Gamma1)
     tau2 = 0.0
     for i in range(n):
-        tau = h[2, i] * w[2, i]
+        tau = h[2, i] * rows4[W_ROW, 2, i]
         tau2 = tau * tau if i == 0 else tau2 + tau * tau
 
     # Per joint i (scalars, row j - 1 of every array): a_j = α_{j-1}/h_j, γ̇_j of eq. (9).
+    # w_j, ζ_j, α_j and γ̇_j are scalars here (wj, zj, alpha_j, dgamma_j), stored into their
+    # rows of the workspace.
     for i in range(n):
         mu1, mu2 = mu[0, i], mu[1, i]
+        w1, w2 = rows4[W_ROW, 0, i], rows4[W_ROW, 1, i]
+        z1, z2 = rows4[ZETA, 0, i], rows4[ZETA, 1, i]
         # Step 1, eqs. (17)-(18).
         Phi1 = mu1 * mu1 * (dx_d[i] * dx_d[i] + 2.0)
-        Psi1 = nu[0, i] * nu[0, i] + lam2 * (w[0, i] * w[0, i])
-        alpha[0, i] = -(g[K0, i] + g[R0, i] * Phi1 + g[L0, i] * Psi1) * zeta[0, i] / mu1
-        a[0, i] = alpha[0, i] / h[1, i]
-        dgamma[0, i] = filter_rate(a[0, i], gamma[0, i], beta, g[OMEGA0, i])  # eq. (9), j = 2
+        Psi1 = nu[0, i] * nu[0, i] + lam2 * (w1 * w1)
+        alpha1 = -(g[K0, i] + g[R0, i] * Phi1 + g[L0, i] * Psi1) * z1 / mu1
+        rows3[ALPHA, 0, i] = alpha1
+        a[0, i] = alpha1 / h[1, i]
+        dgamma2 = filter_rate(a[0, i], gamma[0, i], beta, g[OMEGA0, i])  # eq. (9), j = 2
+        rows3[DGAMMA, 0, i] = dgamma2
         # Step 2, eqs. (22)-(25).
         Phi2 = 3.0 * (mu2 * mu2) + (Gamma1[i] * Gamma1[i]) * (mu2 * mu2)
-        Psi2 = nu[1, i] * nu[1, i] + dgamma[0, i] * dgamma[0, i] + lam2 * (w[1, i] * w[1, i])
-        A2[i] = (-(g[K0 + 1, i] + g[R0 + 1, i] * Phi2 + g[L0 + 1, i] * Psi2
-                   + (mu1 * mu1) * (w[0, i] * w[0, i]) * (h[1, i] * h[1, i]))
-                 * zeta[1, i] / mu2 - beta * mu2 * zeta[1, i] * tau2)
+        Psi2 = nu[1, i] * nu[1, i] + dgamma2 * dgamma2 + lam2 * (w2 * w2)
+        vec[A2_ROW, i] = (-(g[K0 + 1, i] + g[R0 + 1, i] * Phi2 + g[L0 + 1, i] * Psi2
+                            + (mu1 * mu1) * (w1 * w1) * (h[1, i] * h[1, i]))
+                          * z2 / mu2 - beta * mu2 * z2 * tau2)
     for i in range(n):
         mu3, mu4 = mu[2, i], mu[3, i]
-        MA2 = M[i, 0] * A2[0]
+        w3, w4 = rows4[W_ROW, 2, i], rows4[W_ROW, 3, i]
+        z3, z4 = rows4[ZETA, 2, i], rows4[ZETA, 3, i]
+        MA2 = M[i, 0] * vec[A2_ROW, 0]
         for j in range(1, n):
-            MA2 = MA2 + M[i, j] * A2[j]
-        alpha[1, i] = MA2 / K[i]  # eq. (24), K diagonal
-        a[1, i] = alpha[1, i] / h[2, i]
-        dgamma[1, i] = filter_rate(a[1, i], gamma[1, i], beta, g[OMEGA0 + 1, i])  # eq. (9), j = 3
+            MA2 = MA2 + M[i, j] * vec[A2_ROW, j]
+        alpha2 = MA2 / K[i]  # eq. (24), K diagonal
+        rows3[ALPHA, 1, i] = alpha2
+        a[1, i] = alpha2 / h[2, i]
+        dgamma3 = filter_rate(a[1, i], gamma[1, i], beta, g[OMEGA0 + 1, i])  # eq. (9), j = 3
+        rows3[DGAMMA, 1, i] = dgamma3
         # Step 3, eqs. (29)-(31).
         Phi3 = 2.0 * (mu3 * mu3)
-        Psi3 = nu[2, i] * nu[2, i] + dgamma[1, i] * dgamma[1, i] + lam2 * (w[2, i] * w[2, i])
-        alpha[2, i] = -(g[K0 + 2, i] + g[R0 + 2, i] * Phi3 + g[L0 + 2, i] * Psi3) * zeta[2, i] / mu3
-        a[2, i] = alpha[2, i] / h[3, i]
-        dgamma[2, i] = filter_rate(a[2, i], gamma[2, i], beta, g[OMEGA0 + 2, i])  # eq. (9), j = 4
+        Psi3 = nu[2, i] * nu[2, i] + dgamma3 * dgamma3 + lam2 * (w3 * w3)
+        alpha3 = -(g[K0 + 2, i] + g[R0 + 2, i] * Phi3 + g[L0 + 2, i] * Psi3) * z3 / mu3
+        rows3[ALPHA, 2, i] = alpha3
+        a[2, i] = alpha3 / h[3, i]
+        dgamma4 = filter_rate(a[2, i], gamma[2, i], beta, g[OMEGA0 + 2, i])  # eq. (9), j = 4
+        rows3[DGAMMA, 2, i] = dgamma4
         # Step 4, eqs. (34)-(36).
         Gamma2 = (-B[i] * dtheta[i] + K[i] * (q[i] - theta[i])) / J[i]
         Phi4 = (mu4 * mu4) * (Gamma2 * Gamma2)
-        Psi4 = nu[3, i] * nu[3, i] + dgamma[2, i] * dgamma[2, i] + lam2 * (w[3, i] * w[3, i])
+        Psi4 = nu[3, i] * nu[3, i] + dgamma4 * dgamma4 + lam2 * (w4 * w4)
         A4 = (-(g[K0 + 3, i] + g[R0 + 3, i] * Phi4 + g[L0 + 3, i] * Psi4
-                + (mu3 * mu3) * (w[2, i] * w[2, i]) * (h[3, i] * h[3, i]))
-              * zeta[3, i] / mu4)
-        u[i] = J[i] * A4
+                + (mu3 * mu3) * (w3 * w3) * (h[3, i] * h[3, i]))
+              * z4 / mu4)
+        vec[U, i] = J[i] * A4
         for j in range(3):
-            y[j, i] = gamma[j, i] - a[j, i]  # eq. (11)
+            rows3[Y_ROW, j, i] = gamma[j, i] - a[j, i]  # eq. (11)
 
     filter_advance_into(a, gamma, beta, g, OMEGA0, dt, gamma_next)
     observer_input_into_k(obs_kind, obs_gain, K, x, M, C, G, r_obs)
@@ -424,22 +438,22 @@ def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state
     paper_law_packed_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z,
                             g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4,
                             square, dM)
-    put_k(u_out, 0, vec[U])
-    o = put_k(diag, 0, rows4[S_ROW])
-    o = put_k(diag, o, rows4[W_ROW])
-    o = put_k(diag, o, rows4[ZETA])
-    o = put_k(diag, o, rows3[ALPHA])
+    # The workspace's rows are copied out without views of them (each a reference count).
+    put_row2_k(u_out, 0, vec, U)
+    o = put_row3_k(diag, 0, rows4, S_ROW)
+    o = put_row3_k(diag, o, rows4, W_ROW)
+    o = put_row3_k(diag, o, rows4, ZETA)
+    o = put_row3_k(diag, o, rows3, ALPHA)
     o = put_k(diag, o, gamma)
-    o = put_k(diag, o, rows3[DGAMMA])
-    o = put_k(diag, o, rows3[Y_ROW])
-    o = put_k(diag, o, vec[D_HAT])
+    o = put_row3_k(diag, o, rows3, DGAMMA)
+    o = put_row3_k(diag, o, rows3, Y_ROW)
+    o = put_row2_k(diag, o, vec, D_HAT)
     o = put_k(diag, o, z)
     diag[o] = beta
-    gamma_next, z_next = rows3[GAMMA_NEXT], vec[Z_NEXT]
     for i in range(z.shape[0]):
         for j in range(3):
-            gamma[j, i] = gamma_next[j, i]
-        z[i] = z_next[i]
+            gamma[j, i] = rows3[GAMMA_NEXT, j, i]
+        z[i] = vec[Z_NEXT, i]
     return o + 1
 
 
