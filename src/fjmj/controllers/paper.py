@@ -563,7 +563,7 @@ class PaperController:
         from fjmj.engine import CompiledLaw
 
         assert self.state is not None, "reset() first"
-        g, obs = self.gains, self.gains.observer
+        g = self.gains
         beta, _ = scaling(g, np.asarray(t, dtype=np.float64))
         params = step_params(g, self.model.arrays, dt)
         state = (self.state.gamma.copy(), self.state.z.copy())
