@@ -110,6 +110,11 @@ Disturbance, Constraints = _FJMJ["Disturbance"], _FJMJ["Constraints"]
 JointVectors, Bound = _FJMJ["JointVectors"], _FJMJ["Bound"]
 
 
+def field_names(message: str) -> tuple[str, ...]:
+    """The fields of fjmj message `message` in number order, its timestamp left out."""
+    return tuple(name for name, kind, _ in FJMJ_MESSAGES[message] if kind != TIMESTAMP)
+
+
 def schema_data(cls: type) -> bytes:
     """The MCAP schema record's data of a message class: its serialized FileDescriptorSet."""
     return build_file_descriptor_set(cls).SerializeToString()

@@ -25,10 +25,11 @@ from fjmj.recording import messages as pb
 #: The display topics, in the order each display row writes them.
 DISPLAY_TOPICS = ("/state", "/reference", "/control", "/disturbance", "/constraints",
                   "/joint_states")
-STATE_KEYS = ("q", "dq", "theta", "dtheta")
-REFERENCE_KEYS = ("x_d", "dx_d", "ddx_d", "d3x_d", "d4x_d")
-CONSTRAINED = ("z1", "x2", "x3", "x4")
-BOUND_KEYS = ("value", "min", "max", "margin")
+#: Field names, from the one definition in `fjmj.recording.messages`.
+STATE_KEYS = pb.field_names("JointVectors")  # q, dq, theta, dtheta
+REFERENCE_KEYS = pb.field_names("Reference")  # x_d … d4x_d
+CONSTRAINED = pb.field_names("Constraints")  # z1, x2, x3, x4
+BOUND_KEYS = pb.field_names("Bound")  # value, min, max, margin
 _LEN, _I64 = 2, 1  # wire types: length-delimited, 64-bit
 
 
