@@ -77,6 +77,29 @@ def test_streamed_blocks_give_the_same_recording(run_dir, tmp_path):
         assert _content(path) == _content(whole), batch
 
 
+@pytest.mark.parametrize("k", [1, 2, 4])
+@pytest.mark.parametrize("count", [0, 1, 257])
+def test_scalar_rows_equal_rerun_builder(k, count):
+    """The time-series column built straight in Arrow has the descriptor, type, offsets and
+    value bits of ``rr.Scalars.columns(...).partition(...)`` (NaN, ±inf and -0.0 kept)."""
+    from fjmj.recording.rerun_writer import scalar_rows
+
+    rng = np.random.default_rng(count * 10 + k)
+    series = [rng.standard_normal(count) for _ in range(k)]
+    if count:
+        series[0][0], series[-1][-1] = np.nan, -0.0
+        series[k // 2][count // 2] = -np.inf
+    ours = scalar_rows(series)
+    stacked = np.stack(series, axis=1) if count else np.zeros((0, k))
+    theirs = next(iter(rr.Scalars.columns(scalars=stacked.reshape(-1)).partition(
+        np.full(count, k, np.int32))))
+    assert str(ours.component_descriptor()) == str(theirs.component_descriptor())
+    a, b = ours.as_arrow_array(), theirs.as_arrow_array()
+    assert a.type == b.type and len(a) == len(b) == count
+    assert np.array_equal(a.offsets.to_numpy(), b.offsets.to_numpy())
+    assert (a.values.to_numpy().view(np.uint64) == b.values.to_numpy().view(np.uint64)).all()
+
+
 def test_run_writes_the_four_outputs(run_dir):
     for name in ("run.mcap", "run.rrd", "summary.json"):
         assert (run_dir / name).stat().st_size > 1000, name

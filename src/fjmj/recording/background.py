@@ -116,48 +116,66 @@ def _shared(fd: int) -> mmap.mmap:
     return mmap.mmap(fd, os.fstat(fd).st_size)
 
 
-class _beside:
-    """``with _beside(fn, *args) as side:`` runs fn(*args) on a thread while the body runs and
-    joins it at the end of the block (its return value is then ``side.result``), raising what
-    fn raised (fn None: nothing). The end of a run: the run's
-    process waits and its core is free, and the MCAP's and the .rrd's last block and summary
-    release the GIL for most of their work (zstd, CRCs, fsync, Rerun's encoder), so they are
-    finished side by side. During the run they take turns on the writer's core instead (two
+class _RrdEnding:
+    """The end of a run's .rrd on a thread of its own: its last send starts at once, its close
+    waits for the run's status (`finish`). Meanwhile the writer's main thread writes the MCAP's
+    last block and closes it: the run's process is waiting then and its core is free, and both
+    files release the GIL for much of their ending (zstd, CRCs, fsync; Rerun's encoder), so
+    they end side by side. During the run they take turns on the writer's core instead (two
     threads there would only slow the loop on the other core)."""
 
-    def __init__(self, fn, *args) -> None:
-        self.fn, self.args, self.error, self.result = fn, args, None, None
-        self.thread = None if fn is None else threading.Thread(target=self._run,
-                                                               name="fjmj-writer-beside")
+    def __init__(self, rrd_writer) -> None:
+        self.rrd = rrd_writer
+        self.ending: tuple[str, str] | None = None  # (status, message); None: abort
+        self.error: BaseException | None = None
+        self.path: Path | None = None
+        self._go = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="fjmj-writer-rrd")
+        self.thread.start()
 
     def _run(self) -> None:
         try:
-            self.result = self.fn(*self.args)
+            self.rrd.send()
+            self._go.wait()
+            if self.ending is None:
+                self.rrd.abort()
+            else:
+                self.path = self.rrd.close(*self.ending)
         except BaseException as exc:
             self.error = exc
 
-    def __enter__(self):
-        if self.thread is not None:
-            self.thread.start()
-        return self
+    def close(self, status: str, text: str) -> None:
+        """Let the thread close the .rrd with the run's `status` and `text` (`join` waits)."""
+        self.ending = (status, text)
+        self._go.set()
 
-    def __exit__(self, *exc) -> None:
-        if self.thread is not None:
-            self.thread.join()
-            if self.error is not None and exc[0] is None:
-                raise self.error
+    def join(self) -> Path:
+        """Wait for the closed .rrd; its path (raises what the thread raised)."""
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+        return self.path
+
+    def abort(self) -> None:
+        """Remove the unfinished .rrd."""
+        self._go.set()
+        self.thread.join()
+        if self.error is not None:
+            self.rrd.abort()
 
 
 def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
-            total_steps: int) -> bool:
-    """Write one recording as the run's messages say; False once the run's process is gone
-    (or the recording failed: the writer then exits)."""
+            total_steps: int, stale: tuple[Path, ...]) -> bool:
+    """Write one recording as the run's messages say, first removing the files `stale`;
+    False once the run's process is gone (or the recording failed: the writer then exits)."""
     from fjmj.recording.mcap_writer import McapRecorder
     from fjmj.recording.rerun_writer import RrdWriter
 
     writers = []
-    mcap_writer = rrd_writer = None
+    mcap_writer = rrd_writer = ending = None
     try:
+        for path in stale:  # (a large file's unlink takes ms: done here, not in the run)
+            path.unlink(missing_ok=True)
         if mcap is not None:
             mcap_writer = McapRecorder(mcap.path, params=mcap.params, layout=mcap.layout,
                                        control_period=mcap.control_period,
@@ -191,12 +209,14 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                     block = {key: arr[written - start:] for key, arr in block.items()}
                     rows, start = max(0, start + rows - written), written
                 if rows > 0:
-                    last = start + rows >= total_steps
                     if rrd_writer is not None:
                         rrd_writer.add(block, start)  # a copy: the slot is handed back below
-                    with _beside(rrd_writer.send if last and rrd_writer else None):
-                        if mcap_writer is not None:
-                            mcap_writer.write_rows(block, start)
+                        if start + rows >= total_steps:  # the last block: the .rrd's end
+                            ending = _RrdEnding(rrd_writer)
+                            writers[writers.index(rrd_writer)] = ending
+                            rrd_writer = None
+                    if mcap_writer is not None:
+                        mcap_writer.write_rows(block, start)
                     written = start + rows
                 if kind == "block":
                     conn.send(("free", slot))
@@ -211,9 +231,13 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
             elif kind == "close":
                 _, result_metadata, status, text = message
                 began = time.perf_counter()
-                with _beside(rrd_writer and rrd_writer.close, status, text) as rrd_close:
-                    mcap_path = mcap_writer.close(result_metadata) if mcap_writer else None
-                paths = (mcap_path, rrd_close.result)
+                if rrd_writer is not None:  # the run stopped early: the .rrd ends now
+                    ending = _RrdEnding(rrd_writer)
+                    writers[writers.index(rrd_writer)] = ending
+                if ending is not None:
+                    ending.close(status, text)
+                mcap_path = mcap_writer.close(result_metadata) if mcap_writer else None
+                paths = (mcap_path, ending.join() if ending else None)
                 writers.clear()
                 busy += time.perf_counter() - began
                 conn.send(("closed", *paths, busy))
@@ -251,12 +275,12 @@ def _serve(conn, parent_end) -> None:
             return
         if message[0] != "open":  # "quit": every file is closed (or aborted) by now
             _exit_now()
-        _, layout, rows, mcap, rrd, total_steps, new_memory = message
+        _, layout, rows, mcap, rrd, total_steps, stale, new_memory = message
         if new_memory:
             fd = reduction.recv_handle(conn)
             memory = _shared(fd)
             os.close(fd)
-        going_on = _record(conn, _Slots(layout, rows, memory), mcap, rrd, total_steps)
+        going_on = _record(conn, _Slots(layout, rows, memory), mcap, rrd, total_steps, stale)
         if not going_on:
             return
 
@@ -369,12 +393,16 @@ class BackgroundRecorder:
         layout: the column layout of the run's arrays.
         block_rows: the most rows a block has (the runner's block, one simulated second).
         total_steps: the control steps of the whole run (the writer plans its .rrd sends).
+        stale: files the writer removes before it writes anything (an earlier run's
+            recording in the same folder); they are gone once the writer has read the first
+            block, and before `close` returns.
         mcap: the MCAP to write (None: none).
         rrd: the .rrd to write (None: none).
     """
 
     def __init__(self, layout: list[columns.ArraySpec], *, block_rows: int, total_steps: int,
-                 mcap: McapSpec | None, rrd: RrdSpec | None) -> None:
+                 mcap: McapSpec | None, rrd: RrdSpec | None,
+                 stale: tuple[Path, ...] = ()) -> None:
         self.layout = layout
         self.mcap, self.rrd = mcap, rrd
         self.block_time = 0.0  # s, wall time of write_block in the run's process
@@ -391,7 +419,7 @@ class BackgroundRecorder:
                 os.ftruncate(fd, needed)
                 writer.memory = _shared(fd)
             self.slots = _Slots(layout, block_rows, writer.memory)
-            self._conn.send(("open", layout, block_rows, mcap, rrd, total_steps,
+            self._conn.send(("open", layout, block_rows, mcap, rrd, total_steps, tuple(stale),
                              fd is not None))
             if fd is not None:
                 reduction.send_handle(self._conn, fd, writer.process.pid)

@@ -7,6 +7,7 @@ written into the MCAP's block schema, so a reader needs nothing but the file.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +44,7 @@ class ArraySpec:
     @property
     def size(self) -> int:
         """Number of columns."""
-        return int(np.prod(self.shape, dtype=int))
+        return math.prod(self.shape)
 
     def column_names(self) -> list[str]:
         """``key[i][j]`` for every index, row-major."""

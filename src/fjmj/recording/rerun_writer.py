@@ -146,6 +146,42 @@ def keys_used(panels: list[_Panel], shapes: dict[str, tuple[int, ...]]) -> set[s
 
 
 @functools.cache
+def _scalars_column() -> tuple:
+    """(descriptor, Arrow type) of the Scalars component's column, as Rerun builds it."""
+    column = next(iter(rr.Scalars.columns(scalars=np.zeros(1)).partition([1])))
+    return column.component_descriptor(), column.as_arrow_array().type
+
+
+@dataclass(frozen=True, eq=False)
+class _ArrowColumn:
+    """A component column already in Arrow form: Rerun's ComponentBatchLike interface over
+    `array` (what ``send_columns`` reads of a column), without the archetype's conversions."""
+
+    descriptor: object
+    array: pa.Array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def scalar_rows(values: list[np.ndarray]) -> _ArrowColumn:
+    """The Scalars column of k (T,) series: one row of k scalars per step (the column that
+    ``rr.Scalars.columns(scalars=(T, k) values).partition([k] * T)`` builds, the same Arrow
+    type and values, built directly)."""
+    descriptor, arrow_type = _scalars_column()
+    count, k = len(values[0]), len(values)
+    data = np.empty((count, k))
+    for j, v in enumerate(values):
+        data[:, j] = v
+    offsets = pa.array(np.arange(0, count * k + 1, k, dtype=np.int32))
+    return _ArrowColumn(descriptor, pa.ListArray.from_arrays(offsets, pa.array(data.reshape(-1)),
+                                                             type=arrow_type))
+
+
+@functools.cache
 def _strip_type() -> pa.DataType:
     """The Arrow type of Rerun's LineStrip3D batch (a list of 3-float points per strip)."""
     return rr.components.LineStrip3DBatch([[[0.0, 0.0, 0.0]]]).as_arrow_array().type
@@ -295,10 +331,8 @@ class RrdWriter:
                     "timedelta64[ns]")),
                 rr.TimeColumn("step", sequence=steps)]
         for panel in self.panels:
-            data = np.stack([np.asarray(v, dtype=np.float64) for v in panel.values(block)],
-                            axis=1)  # (T, k)
-            rec.send_columns(panel.entity, indexes=full, columns=rr.Scalars.columns(
-                scalars=data.reshape(-1)).partition(np.full(count, data.shape[1], np.int32)))
+            rec.send_columns(panel.entity, indexes=full,
+                             columns=[scalar_rows(panel.values(block))])
         self._send_arm(block, start, steps)
 
     def _send_arm(self, block: dict, start: int, steps: np.ndarray) -> None:

@@ -87,12 +87,14 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
     outputs = scen.record.outputs if outputs is None else outputs
     if writer not in (None, *WRITERS):
         raise ValueError(f"writer: expected one of {WRITERS}, got {writer!r}")
-    # A stale recording of an earlier run in the same folder must not pass for this one.
-    for name in ("run.mcap", "run.mcap.partial", "run.rrd", "run.rrd.partial"):
-        (out / name).unlink(missing_ok=True)
+    # A stale recording of an earlier run in the same folder must not pass for this one: the
+    # writer process removes it before it writes (here, if there is none).
+    stale = tuple(out / name for name in ("run.mcap", "run.mcap.partial", "run.rrd",
+                                          "run.rrd.partial"))
     kind = plant or scen.plant.kind
     wants_mcap, wants_rrd = "mcap" in outputs, "rrd" in outputs
     recorder = background_recorder = None
+    on_block = None
     if wants_mcap or wants_rrd:
         controller = scen.build_controller()
         shapes = controller.diagnostic_shapes()
@@ -113,17 +115,18 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
         background_recorder = background.BackgroundRecorder(
             layout, block_rows=max(1, round(1.0 / control_period)),
             total_steps=round(scen.run.duration / control_period), mcap=mcap_spec,
-            rrd=rrd_spec)
+            rrd=rrd_spec, stale=stale)
         on_block = background_recorder.write_block
-    elif wants_mcap:
-        recorder = McapRecorder(out / "run.mcap", params=scen.params, layout=layout,
-                                control_period=scen.run.control_period,
-                                display_rate=scen.record.display_rate,
-                                view_rate=scen.record.view_rate,
-                                metadata=metadata(scen, plant=kind))
-        on_block = recorder.write_block
     else:
-        on_block = None
+        for path in stale:
+            path.unlink(missing_ok=True)
+        if wants_mcap:
+            recorder = McapRecorder(out / "run.mcap", params=scen.params, layout=layout,
+                                    control_period=scen.run.control_period,
+                                    display_rate=scen.record.display_rate,
+                                    view_rate=scen.record.view_rate,
+                                    metadata=metadata(scen, plant=kind))
+            on_block = recorder.write_block
     try:
         result = scen.simulate(plant=plant, progress=progress, on_block=on_block,
                                engine=engine, notify=notify)
