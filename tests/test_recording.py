@@ -536,6 +536,52 @@ def test_writer_process_has_each_block_on_disk_after_sync(tmp_path):
     assert counts[1] == 3  # /full_rate: one message per block
 
 
+def test_writer_keeps_to_one_core_during_a_run_on_two(tmp_path):
+    """On two cores, every thread of the writer (Rerun's included) keeps to the second while
+    the run goes on and may use both once its last block is in; a stale recording in the
+    folder is gone once the writer has the first block."""
+    import os
+
+    from fjmj.recording import background
+    from fjmj.recording.session import metadata, result_metadata
+
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    if not background.available() or len(cpus) != 2:
+        pytest.skip("needs fork and exactly two cores")
+    scen = load_scenario(SCEN, overrides=["run.duration=2.5"])
+    layout = _layout(scen)
+    stale = tmp_path / "run.mcap"
+    stale.write_bytes(b"an earlier run")
+    mcap = background.McapSpec(path=stale, params=scen.params, layout=layout,
+                               control_period=1e-3, display_rate=100.0, view_rate=50.0,
+                               metadata=metadata(scen, plant="mujoco"))
+    rrd = background.RrdSpec(path=tmp_path / "run.rrd", params=scen.params,
+                             shapes={s.key: s.shape for s in layout}, dt=1e-3, name=scen.name,
+                             scenario_text=scen.text, view_rate=50.0)
+    recorder = background.BackgroundRecorder(layout, block_rows=1000, total_steps=2500,
+                                             mcap=mcap, rrd=rrd, stale=(stale,))
+    pid = recorder._writer.process.pid
+
+    def masks() -> list[set[int]]:
+        return [os.sched_getaffinity(int(tid)) for tid in os.listdir(f"/proc/{pid}/task")]
+
+    during = []
+
+    def spy(arrays, start, stop):
+        recorder.write_block(arrays, start, stop)
+        recorder.sync()
+        assert not stale.exists()
+        if stop < 2500:
+            during.append(masks())
+
+    result = scen.simulate(on_block=spy)
+    recorder.close(result_metadata(result), result.status, result.message)
+    assert during and all(mask == {max(cpus)} for seen in during for mask in seen)
+    assert len(during[-1]) > 1  # the writer's threads: its own and Rerun's
+    assert all(mask == cpus for mask in masks())
+    assert load(stale).result.n_samples == 2500
+
+
 def test_a_failing_run_leaves_a_recoverable_mcap_and_no_rrd(tmp_path, monkeypatch):
     """A run that raises: the writer leaves run.mcap.partial (loadable up to the last block)
     and no .rrd, and serves the next run."""

@@ -77,27 +77,54 @@ def test_streamed_blocks_give_the_same_recording(run_dir, tmp_path):
         assert _content(path) == _content(whole), batch
 
 
-@pytest.mark.parametrize("k", [1, 2, 4])
-@pytest.mark.parametrize("count", [0, 1, 257])
-def test_scalar_rows_equal_rerun_builder(k, count):
-    """The time-series column built straight in Arrow has the descriptor, type, offsets and
-    value bits of ``rr.Scalars.columns(...).partition(...)`` (NaN, ±inf and -0.0 kept)."""
-    from fjmj.recording.rerun_writer import scalar_rows
-
-    rng = np.random.default_rng(count * 10 + k)
-    series = [rng.standard_normal(count) for _ in range(k)]
-    if count:
-        series[0][0], series[-1][-1] = np.nan, -0.0
-        series[k // 2][count // 2] = -np.inf
-    ours = scalar_rows(series)
-    stacked = np.stack(series, axis=1) if count else np.zeros((0, k))
-    theirs = next(iter(rr.Scalars.columns(scalars=stacked.reshape(-1)).partition(
-        np.full(count, k, np.int32))))
+def _same_column(ours, theirs) -> None:
     assert str(ours.component_descriptor()) == str(theirs.component_descriptor())
     a, b = ours.as_arrow_array(), theirs.as_arrow_array()
-    assert a.type == b.type and len(a) == len(b) == count
+    assert a.type == b.type and len(a) == len(b)
     assert np.array_equal(a.offsets.to_numpy(), b.offsets.to_numpy())
-    assert (a.values.to_numpy().view(np.uint64) == b.values.to_numpy().view(np.uint64)).all()
+    va, vb = a.values, b.values
+    if hasattr(va, "flatten"):  # fixed-size vectors: compare their floats
+        va, vb = va.flatten(), vb.flatten()
+    va, vb = va.to_numpy(), vb.to_numpy()
+    assert va.dtype == vb.dtype and (va.view(f"u{va.itemsize}") == vb.view(f"u{vb.itemsize}")).all()
+
+
+def _odd_values(rng, shape) -> np.ndarray:
+    values = rng.standard_normal(shape) * 10.0 ** rng.integers(-40, 40, shape)
+    if values.size:
+        flat = values.reshape(-1)
+        flat[0], flat[-1], flat[flat.size // 2] = np.nan, -0.0, -np.inf
+    return values
+
+
+@pytest.mark.parametrize("per_row", [1, 2, 4])
+@pytest.mark.parametrize("rows", [0, 1, 257])
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
+def test_arrow_columns_equal_rerun_builders(per_row, rows):
+    """The columns built straight in Arrow (time series, transforms, arrows) have the
+    descriptors, types, offsets and value bits of Rerun's own ``.columns(...).partition(...)``
+    (NaN, ±inf, -0.0 and float32 rounding of huge and tiny values included)."""
+    from fjmj.recording.rerun_writer import arrow_columns, scalar_rows
+
+    rng = np.random.default_rng(rows * 10 + per_row)
+    series = [_odd_values(rng, rows) for _ in range(per_row)]
+    stacked = np.stack(series, axis=1) if rows else np.zeros((0, per_row))
+    _same_column(scalar_rows(series), next(iter(rr.Scalars.columns(
+        scalars=stacked.reshape(-1)).partition(np.full(rows, per_row, np.int32)))))
+    count = rows * per_row
+    vec3, quat = _odd_values(rng, (count, 3)), _odd_values(rng, (count, 4))
+    if per_row == 1:
+        theirs = rr.Transform3D.columns(translation=vec3, quaternion=quat)
+        ours = arrow_columns("transform", 1, translation=vec3, quaternion=quat)
+        assert len(ours) == len(list(theirs))
+        for a, b in zip(ours, theirs, strict=True):
+            _same_column(a, b)
+    origins = _odd_values(rng, (count, 3))
+    theirs = rr.Arrows3D.columns(origins=origins, vectors=vec3).partition([per_row] * rows)
+    ours = arrow_columns("arrows", per_row, origins=origins, vectors=vec3)
+    assert len(ours) == len(list(theirs))
+    for a, b in zip(ours, theirs, strict=True):
+        _same_column(a, b)
 
 
 def test_run_writes_the_four_outputs(run_dir):

@@ -43,10 +43,12 @@ from fjmj.recording import columns
 
 SLOTS = 3  # blocks that can wait for the writer before the loop waits for it
 #: Steps the writer gathers into one ``send_columns`` per .rrd entity (each call has a fixed
-#: cost); near the end of a run it sends every block, so that little is left for `close`.
+#: cost); with one block left to come it sends what it has, so that the run's end has only the
+#: last block to send.
 RRD_BATCH_STEPS = 4000
 ABORT_WAIT = 60.0  # s, how long `abort` waits for the writer before killing it
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
+_ALLOWED: set[int] = set()  # in the writer: the CPUs it may use (`_cores`)
 
 
 def available() -> bool:
@@ -174,6 +176,7 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
     writers = []
     mcap_writer = rrd_writer = ending = None
     try:
+        _cores(one=True)
         for path in stale:  # (a large file's unlink takes ms: done here, not in the run)
             path.unlink(missing_ok=True)
         if mcap is not None:
@@ -212,6 +215,7 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                     if rrd_writer is not None:
                         rrd_writer.add(block, start)  # a copy: the slot is handed back below
                         if start + rows >= total_steps:  # the last block: the .rrd's end
+                            _cores(one=False)
                             ending = _RrdEnding(rrd_writer)
                             writers[writers.index(rrd_writer)] = ending
                             rrd_writer = None
@@ -223,14 +227,15 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                 # The .rrd is not crash-safe in any case: gather its blocks while the run
                 # sends new ones, and send them when the writer would otherwise wait.
                 if rrd_writer is not None and not conn.poll():
-                    left = total_steps - (start + rows)
-                    rrd_writer.send(at_least=RRD_BATCH_STEPS if left >= RRD_BATCH_STEPS else 0)
+                    left = total_steps - (start + rows)  # steps still to come
+                    rrd_writer.send(at_least=RRD_BATCH_STEPS if left > slots.rows else 0)
                 busy += time.perf_counter() - began
             elif kind == "sync":
                 conn.send(("synced",))
             elif kind == "close":
                 _, result_metadata, status, text = message
                 began = time.perf_counter()
+                _cores(one=False)
                 if rrd_writer is not None:  # the run stopped early: the .rrd ends now
                     ending = _RrdEnding(rrd_writer)
                     writers[writers.index(rrd_writer)] = ending
@@ -267,6 +272,7 @@ def _serve(conn, parent_end) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)  # blocked by the fork: see _Writer
+    _ALLOWED.update(os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else ())
     memory = None
     while True:
         try:
@@ -283,6 +289,29 @@ def _serve(conn, parent_end) -> None:
         going_on = _record(conn, _Slots(layout, rows, memory), mcap, rrd, total_steps, stale)
         if not going_on:
             return
+
+
+def _cores(*, one: bool) -> None:
+    """Keep the writer's threads (its own, Rerun's encoder, the syncer) to one core during a
+    run, or let them use every core at its end.
+
+    On a machine with two cores for this process, the writer keeps to the second while the
+    loop runs, so that none of its threads takes the core the loop runs on (the scheduler keeps
+    the loop on the other); at the run's end that core is free and both files' endings use it.
+    With more cores there is room for both, and several recordings at once must not share one
+    pinned core: nothing changes.
+    """
+    if len(_ALLOWED) != 2:
+        return
+    mask = {max(_ALLOWED)} if one else set(_ALLOWED)
+    try:
+        for task in os.listdir("/proc/self/task"):
+            try:
+                os.sched_setaffinity(int(task), mask)
+            except OSError:  # a thread that has just ended
+                pass
+    except (AttributeError, OSError):
+        pass
 
 
 def _exit_now() -> None:

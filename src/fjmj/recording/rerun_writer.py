@@ -145,11 +145,21 @@ def keys_used(panels: list[_Panel], shapes: dict[str, tuple[int, ...]]) -> set[s
     return log.read | {"t", "x", "d", "f_tip"}
 
 
+#: A one-row example of each archetype's columns, as Rerun builds them (`_column_kinds`).
+_EXAMPLES = {
+    "scalars": lambda: rr.Scalars.columns(scalars=np.zeros(1)),
+    "transform": lambda: rr.Transform3D.columns(translation=np.zeros((1, 3)),
+                                                quaternion=[[0.0, 0.0, 0.0, 1.0]]),
+    "arrows": lambda: rr.Arrows3D.columns(origins=np.zeros((1, 3)), vectors=np.zeros((1, 3))),
+}
+
+
 @functools.cache
-def _scalars_column() -> tuple:
-    """(descriptor, Arrow type) of the Scalars component's column, as Rerun builds it."""
-    column = next(iter(rr.Scalars.columns(scalars=np.zeros(1)).partition([1])))
-    return column.component_descriptor(), column.as_arrow_array().type
+def _column_kinds(archetype: str) -> tuple[tuple[str, object, pa.DataType], ...]:
+    """(field, descriptor, Arrow type) of each column of an `_EXAMPLES` archetype, in Rerun's
+    order."""
+    return tuple((str(c.component_descriptor()).rsplit(":", 1)[-1], c.component_descriptor(),
+                  c.as_arrow_array().type) for c in _EXAMPLES[archetype]())
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,18 +177,37 @@ class _ArrowColumn:
         return self.array
 
 
+def arrow_columns(archetype: str, per_row: int, **fields: np.ndarray) -> list[_ArrowColumn]:
+    """The columns of `archetype` ("scalars", "transform" or "arrows") whose rows each hold
+    `per_row` instances: `fields` maps each column's field name to its values, (R·per_row,)
+    for scalars or (R·per_row, width) for fixed-size vectors. The same descriptors, Arrow
+    types and values as ``rr.Scalars.columns(...)`` (or Transform3D's, Arrows3D's)
+    ``.partition([per_row] * R)`` build, built directly (vectors rounded to float32 as
+    Rerun does)."""
+    out = []
+    for field, descriptor, arrow_type in _column_kinds(archetype):
+        values = np.asarray(fields[field])
+        rows = len(values) // per_row
+        offsets = pa.array(np.arange(0, rows * per_row + 1, per_row, dtype=np.int32))
+        item = arrow_type.value_type
+        if pa.types.is_fixed_size_list(item):
+            flat = pa.FixedSizeListArray.from_arrays(
+                np.ascontiguousarray(values, dtype=np.float32).reshape(-1), type=item)
+        else:
+            flat = pa.array(np.ascontiguousarray(values, dtype=np.float64).reshape(-1))
+        out.append(_ArrowColumn(descriptor, pa.ListArray.from_arrays(offsets, flat,
+                                                                      type=arrow_type)))
+    return out
+
+
 def scalar_rows(values: list[np.ndarray]) -> _ArrowColumn:
-    """The Scalars column of k (T,) series: one row of k scalars per step (the column that
-    ``rr.Scalars.columns(scalars=(T, k) values).partition([k] * T)`` builds, the same Arrow
-    type and values, built directly)."""
-    descriptor, arrow_type = _scalars_column()
+    """The Scalars column of k (T,) series: one row of k scalars per step (what
+    ``rr.Scalars.columns(scalars=(T, k) values).partition([k] * T)`` builds)."""
     count, k = len(values[0]), len(values)
     data = np.empty((count, k))
     for j, v in enumerate(values):
         data[:, j] = v
-    offsets = pa.array(np.arange(0, count * k + 1, k, dtype=np.int32))
-    return _ArrowColumn(descriptor, pa.ListArray.from_arrays(offsets, pa.array(data.reshape(-1)),
-                                                             type=arrow_type))
+    return arrow_columns("scalars", k, scalars=data.reshape(-1))[0]
 
 
 @functools.cache
@@ -358,11 +387,13 @@ class RrdWriter:
         joints = all_joints[local]
         psi = np.cumsum(q[local], axis=1)  # link rotation from the home pose
         for i in range(n):
-            rec.send_columns(f"/world/link_{i}", indexes=times, columns=rr.Transform3D.columns(
-                translation=joints[:, i], quaternion=foxglove.y_rotation(psi[:, i])))
+            rec.send_columns(f"/world/link_{i}", indexes=times, columns=arrow_columns(
+                "transform", 1, translation=joints[:, i],
+                quaternion=foxglove.y_rotation(psi[:, i])))
             rotor_angle = (psi[:, i - 1] if i > 0 else 0.0) + theta[local, i]
-            rec.send_columns(f"/world/rotor_{i}", indexes=times, columns=rr.Transform3D.columns(
-                translation=joints[:, i], quaternion=foxglove.y_rotation(rotor_angle)))
+            rec.send_columns(f"/world/rotor_{i}", indexes=times, columns=arrow_columns(
+                "transform", 1, translation=joints[:, i],
+                quaternion=foxglove.y_rotation(rotor_angle)))
         # Tip trail: the last TRAIL_SECONDS of the end effector's path, one strip per frame
         # (tips[max(0, k - keep) : k + 1 : stride] for each frame k, built as one Arrow list).
         begin = np.maximum(0, rows - self.keep) - first
@@ -382,15 +413,14 @@ class RrdWriter:
         d = np.nan_to_num(block["d"][local])
         f_tip = block["f_tip"][local]
         rec.send_columns("/world/disturbance/joint_torque", indexes=times,
-                         columns=rr.Arrows3D.columns(
-                             origins=joints[:, :n].reshape(-1, 3),
+                         columns=arrow_columns(
+                             "arrows", n, origins=joints[:, :n].reshape(-1, 3),
                              vectors=(TORQUE_ARROW_SCALE * d[..., None] * kin.AXIS).reshape(
-                                 -1, 3)).partition([n] * rows.size))
+                                 -1, 3)))
         rec.send_columns("/world/disturbance/tip_force", indexes=times,
-                         columns=rr.Arrows3D.columns(
-                             origins=joints[:, 1:].reshape(-1, 3),
-                             vectors=(FORCE_ARROW_SCALE * f_tip).reshape(-1, 3),
-                         ).partition([n] * rows.size))
+                         columns=arrow_columns(
+                             "arrows", n, origins=joints[:, 1:].reshape(-1, 3),
+                             vectors=(FORCE_ARROW_SCALE * f_tip).reshape(-1, 3)))
 
     def close(self, status: str, message: str) -> Path:
         """Add the scenario text with the run's `status` and `message`, finish the file and
