@@ -16,6 +16,10 @@ Every variant runs in this one process, interleaved, `--reps` times; the medians
   compiled run without recording.
 * recording_ratio: the compiled paper run with full recording over the same run without any
   (target <= 1.25).
+* Every ratio is the median, over the repetitions, of the ratio within each repetition (its
+  two variants ran one after the other, so a change of the shared machine's speed between
+  repetitions cancels); the ratios of the variants' medians are printed beside them
+  (``ratio_of_medians`` in the JSON).
 * sweep_ratio: `mujoco.rollout` with 2 threads stepping the 256 sampled models of the sweep
   open loop (zero ctrl) for the whole duration, over `fjmj sweep` of the same 256 variants
   (``--sample`` over K and J, each run's seed from its child; compiled, no recording,
@@ -193,6 +197,11 @@ def main() -> int:
             per_step[k] = 1e6 * med[k] / (steps[paper.name] * args.sweep_runs)
     for k in ("n7_compiled_recorded", "n7_compiled_plain"):
         per_step[k] = statistics.median(loop_us[k])
+    def paired(num: str, den: str) -> float:
+        """Median over the repetitions of num/den within each one (the two ran next to each
+        other, so a change of the machine's speed between repetitions cancels)."""
+        return statistics.median(a / b for a, b in zip(times[num], times[den], strict=True))
+
     out = {
         "duration": args.duration,
         "reps": args.reps,
@@ -200,13 +209,19 @@ def main() -> int:
         "median_s": med,
         "us_per_step": per_step,
         "loop_us_per_executed_step": {k: statistics.median(v) for k, v in loop_us.items()},
-        "single_run_ratio": med["bare_paper"] / med["compiled_recorded"],
-        "numpy_ratio": med["bare_paper"] / med["numpy_recorded"],
+        "single_run_ratio": paired("bare_paper", "compiled_recorded"),
+        "numpy_ratio": paired("bare_paper", "numpy_recorded"),
         "n7_ratio": per_step["bare_n7"] / per_step["n7_compiled_recorded"],
         "n7_plain_ratio": per_step["bare_n7"] / per_step["n7_compiled_plain"],
-        "recording_ratio": med["compiled_recorded"] / med["compiled_plain"],
-        "sweep_ratio": (med["rollout_2_threads"] / med["sweep_jobs_2"]
+        "recording_ratio": paired("compiled_recorded", "compiled_plain"),
+        "sweep_ratio": (paired("rollout_2_threads", "sweep_jobs_2")
                         if "sweep_jobs_2" in med else None),
+        # The same ratios from the medians of each variant (the estimator before 2026-12-13).
+        "ratio_of_medians": {
+            "single_run_ratio": med["bare_paper"] / med["compiled_recorded"],
+            "recording_ratio": med["compiled_recorded"] / med["compiled_plain"],
+            "sweep_ratio": (med["rollout_2_threads"] / med["sweep_jobs_2"]
+                            if "sweep_jobs_2" in med else None)},
         "status": status,
         "device": f"{os.cpu_count()} CPUs, mujoco {mujoco.__version__}",
     }
@@ -229,6 +244,10 @@ def main() -> int:
             verdict = f"  (target {rule['rule']}: {'met' if rule['met'] else 'NOT met'})" \
                 if rule else ""
             print(f"{k:<22} {out[k]:>10.3f}{verdict}")
+        print("(ratios: the median over the repetitions of each repetition's own ratio; from "
+              "the medians instead: " + ", ".join(
+                  f"{k} {v:.3f}" for k, v in out["ratio_of_medians"].items() if v is not None)
+              + ")")
     return 0
 
 
