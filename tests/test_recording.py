@@ -229,7 +229,10 @@ def test_sigkill_during_a_run_is_recovered_up_to_the_last_flush(tmp_path):
     its blocks equal the same run in this process bit for bit."""
     out = tmp_path / "killed"
     overrides = ["run.duration=60", "record.outputs=['mcap']"]
-    cmd = [sys.executable, "-m", "fjmj.cli", "run", str(SCEN), "--out", str(out), "--quiet"]
+    # The numpy path (about 20 s for the 60 s) leaves time to see two blocks; the compiled
+    # one can finish in about a second, between two looks.
+    cmd = [sys.executable, "-m", "fjmj.cli", "run", str(SCEN), "--out", str(out), "--quiet",
+           "--engine", "numpy"]
     for o in overrides:
         cmd += ["--set", o]
     env = {**os.environ, "MUJOCO_GL": "disable"}
@@ -265,7 +268,7 @@ def test_sigkill_during_a_run_is_recovered_up_to_the_last_flush(tmp_path):
     assert rec.complete and rec.result.status == "interrupted"
     assert steps >= 2000 and steps % 1000 == 0 and steps < 60000
     scen = load_scenario(SCEN, overrides=[f"run.duration={steps / 1000}"])
-    reference = scen.simulate()
+    reference = scen.simulate(engine="numpy")
     for key, arr in reference.arrays.items():
         assert np.array_equal(rec.result.arrays[key], arr, equal_nan=True), key
     assert "fjmj.recovered" in rec.metadata

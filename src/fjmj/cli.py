@@ -492,6 +492,9 @@ def entry() -> None:
     import atexit
     import threading
 
+    from fjmj import interrupts
+
+    interrupts.console()
     code = main()
     others = [t for t in threading.enumerate()
               if t is not threading.current_thread() and not t.daemon]

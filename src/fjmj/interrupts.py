@@ -86,7 +86,8 @@ def handled() -> Iterator[Stop]:
     finally:
         _active = None
         for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            # The console script exits right after its command: from here on, ignored.
+            signal.signal(signum, signal.SIG_IGN if _ignoring_at_exit and _console else handler)
 
 
 def _ignore() -> None:
@@ -98,7 +99,8 @@ def ignore_at_exit() -> None:
     """Ignore SIGINT and SIGTERM once the interpreter exits (after the run, while the writer
     process is stopped), so that a late signal cannot turn a finished run's exit into a
     traceback or a death by signal. Registered once; atexit runs it before the functions
-    registered earlier."""
+    registered earlier. In the console script (`console`) they are ignored from the end of
+    `handled` on, which leaves no moment between the two for a signal to act as before."""
     global _ignoring_at_exit
     if not _ignoring_at_exit:
         _ignoring_at_exit = True
@@ -106,6 +108,14 @@ def ignore_at_exit() -> None:
 
 
 _ignoring_at_exit = False
+_console = False
+
+
+def console() -> None:
+    """Say that this process is the ``fjmj`` console script, which exits right after its
+    command (`ignore_at_exit`); library use and in-process calls keep their handlers."""
+    global _console
+    _console = True
 
 
 def defer() -> Stop | None:
