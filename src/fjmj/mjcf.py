@@ -24,14 +24,17 @@ from __future__ import annotations
 
 import os
 import re
+from typing import TYPE_CHECKING
 
 # dm_control picks an OpenGL backend at import; fjmj never renders through it.
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 import numpy as np
-from dm_control import mjcf
 
 from fjmj.params import RobotParams
+
+if TYPE_CHECKING:  # imported where the element tree is built (about 0.1 s of start-up)
+    from dm_control import mjcf
 
 #: Body inertia that a "reduced" rotor body carries about each principal axis, as a fraction of
 #: J. MuJoCo needs a positive inertia on every moving body; the rotor joint's armature carries
@@ -84,6 +87,8 @@ def build_mjcf(
         raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {integrator!r}")
     if not (np.isfinite(timestep) and timestep > 0):
         raise ValueError(f"timestep: expected a finite value > 0 s, got {timestep}")
+    from dm_control import mjcf
+
     n = params.n
     name = model_name or f"fj_{n}link_{params.rotor_placement}"
     root = mjcf.RootElement(model=name)
