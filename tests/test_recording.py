@@ -539,6 +539,42 @@ def test_writer_process_has_each_block_on_disk_after_sync(tmp_path):
     assert counts[1] == 3  # /full_rate: one message per block
 
 
+def test_slots_copy_the_diagnostics_table_in_one_piece_or_each_on_its_own():
+    """A block handed to the writer's slots holds the same rows whether the diagnostics come
+    as views of the runner's one table (copied in one piece) or as separate arrays."""
+    import mmap
+    import os
+
+    from fjmj import runner
+    from fjmj.recording import background
+
+    scen = load_scenario(SCEN)
+    layout = _layout(scen)
+    shapes = scen.build_controller().diagnostic_shapes()
+    arrays = runner.allocate(2500, scen.params.n, shapes)
+    rng = np.random.default_rng(3)
+    for arr in arrays.values():
+        arr[...] = rng.standard_normal(arr.shape)
+    separate = {key: np.array(arr) for key, arr in arrays.items()}
+    size = background._Slots.nbytes(layout, 1000)
+    fd = os.memfd_create("test-slots")
+    os.ftruncate(fd, size)
+    slots = background._Slots(layout, 1000, mmap.mmap(fd, size))
+    os.close(fd)
+    assert slots.diag_table(arrays) is not None and slots.diag_table(separate) is None
+    for source in (arrays, separate):
+        recorder = object.__new__(background.BackgroundRecorder)
+        recorder.slots, recorder._free, recorder._sent, recorder.block_time = slots, [1], 0, 0.0
+        recorder._conn = type("Pipe", (), {"poll": lambda self: False,
+                                           "send": lambda self, message: None})()
+        for view in slots.views[1].values():
+            view[...] = np.nan
+        recorder.write_block(source, 1200, 2100)
+        block = slots.block(1, 900)
+        for key, arr in arrays.items():
+            assert np.array_equal(block[key], arr[1200:2100]), key
+
+
 def test_writer_keeps_to_one_core_during_a_run_on_two(tmp_path):
     """On two cores, every thread of the writer (Rerun's included) keeps to the second while
     the run goes on and may use both once its last block is in; a stale recording in the

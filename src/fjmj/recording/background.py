@@ -89,21 +89,41 @@ class WriterError(RuntimeError):
 
 class _Slots:
     """SLOTS blocks of `rows` rows of every array in the layout, laid out in `memory` (shared
-    with the writer; kept from one recording to the next, so its pages are touched once)."""
+    with the writer; kept from one recording to the next, so its pages are touched once).
+
+    The diagnostics (``diag/*``) of a slot are views into one (rows, D) table, as the runner
+    keeps them (`runner.allocate`), so that a block of them is copied in one piece."""
 
     def __init__(self, layout: list[columns.ArraySpec], rows: int, memory: mmap.mmap) -> None:
         self.rows = rows
         sizes = [s.size for s in layout]
         per_slot = rows * sum(sizes) * 8
+        self.diag_columns = {spec.key: (sum(sizes[:i]), size)  # key -> (column, size) in D
+                             for i, (spec, size) in enumerate(zip(layout, sizes, strict=True))
+                             if spec.key.startswith("diag/")}
+        first = min((c for c, _ in self.diag_columns.values()), default=0)
+        self.diag_columns = {k: (c - first, size) for k, (c, size) in self.diag_columns.items()}
+        places = [i for i, spec in enumerate(layout) if spec.key in self.diag_columns]
+        if places and places != list(range(places[0], places[0] + len(places))):
+            self.diag_columns = {}  # not side by side in the layout: each on its own
+        width = sum(size for _, size in self.diag_columns.values())
         self.views: list[dict[str, np.ndarray]] = []
+        self.diag: list[np.ndarray] = []  # each slot's (rows, D) diagnostics table
         for slot in range(SLOTS):
             offset, views = slot * per_slot, {}
+            table = np.frombuffer(memory, dtype=np.float64, count=rows * width,
+                                  offset=offset + first * rows * 8).reshape(rows, width)
             for spec, size in zip(layout, sizes, strict=True):
-                views[spec.key] = np.frombuffer(memory, dtype=np.float64,
-                                                count=rows * size, offset=offset).reshape(
-                                                    rows, *spec.shape)
+                if spec.key in self.diag_columns:
+                    column = self.diag_columns[spec.key][0]
+                    views[spec.key] = table[:, column:column + size].reshape(rows, *spec.shape)
+                else:
+                    views[spec.key] = np.frombuffer(memory, dtype=np.float64,
+                                                    count=rows * size, offset=offset).reshape(
+                                                        rows, *spec.shape)
                 offset += rows * size * 8
             self.views.append(views)
+            self.diag.append(table)
 
     @staticmethod
     def nbytes(layout: list[columns.ArraySpec], rows: int) -> int:
@@ -111,6 +131,25 @@ class _Slots:
 
     def block(self, slot: int, rows: int) -> dict[str, np.ndarray]:
         return {key: view[:rows] for key, view in self.views[slot].items()}
+
+    def diag_table(self, arrays: dict[str, np.ndarray]) -> np.ndarray | None:
+        """The runner's (steps, D) table that the diagnostics of `arrays` are views of, laid
+        out as a slot's (None if they are not: each is then copied on its own)."""
+        if not self.diag_columns:
+            return None
+        key = next(iter(self.diag_columns))
+        base = arrays[key].base
+        width = self.diag[0].shape[1]
+        if not (isinstance(base, np.ndarray) and base.ndim == 2 and base.shape[1] == width
+                and base.dtype == np.float64 and base.flags.c_contiguous):
+            return None
+        start = base.__array_interface__["data"][0]
+        for key, (column, _) in self.diag_columns.items():
+            view = arrays[key]
+            if (view.base is not base or view.strides[0] != base.strides[0]
+                    or view.__array_interface__["data"][0] != start + 8 * column):
+                return None
+        return base
 
 
 def _shared(fd: int) -> mmap.mmap:
@@ -490,8 +529,12 @@ class BackgroundRecorder:
                 while not self._free:
                     self._receive(wait=True)
                 slot = self._free.pop(0)
+                table = self.slots.diag_table(arrays)
                 for key, view in self.slots.views[slot].items():
-                    view[:stop - start] = arrays[key][start:stop]
+                    if table is None or key not in self.slots.diag_columns:
+                        view[:stop - start] = arrays[key][start:stop]
+                if table is not None:
+                    self.slots.diag[slot][:stop - start] = table[start:stop]
                 self._conn.send(("block", slot, start, stop - start))
             self._sent = stop
         self.block_time += time.perf_counter() - began
