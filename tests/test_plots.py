@@ -26,3 +26,32 @@ def test_figures_drawn_in_two_processes_equal_one(tmp_path, controller):
     for a, b in zip(one, two, strict=True):
         assert a.read_bytes() == b.read_bytes(), a.name
     assert not list((tmp_path / "two").glob(".*.tmp"))  # no temporary file left
+
+
+def test_figures_the_drawing_process_fails_on_are_drawn_here(tmp_path, monkeypatch):
+    """The forked drawing process dies on the first figure it takes from the queue: this
+    process draws that one (and the rest), every PNG equals the one-process drawing."""
+    import os
+
+    scen = load_scenario(str(ROOT / "scenarios" / "paper_2link.toml"),
+                         overrides=["run.duration=0.3"])
+    result = scen.simulate(engine="numpy")
+    one = plots.plot_run(result, tmp_path / "one", title=scen.name, workers=1)
+    here, save = os.getpid(), plots._save
+    drawn_here = []
+
+    lost = tmp_path / "lost.txt"
+
+    def failing_save(fig, path):
+        if os.getpid() != here:
+            lost.write_text(path.name)
+            os._exit(1)  # the forked process dies with the figure unwritten
+        drawn_here.append(path.name)
+        save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", failing_save)
+    two = plots.plot_run(result, tmp_path / "two", title=scen.name, workers=2)
+    assert lost.read_text() in drawn_here  # the forked process took one, and lost it
+    assert sorted(drawn_here) == sorted(p.name for p in one)
+    for a, b in zip(one, two, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name

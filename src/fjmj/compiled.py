@@ -79,8 +79,19 @@ def source_key(func: Callable, bind: dict | None = None) -> str:
     digest = hashlib.sha1()
     for name in sorted(seen):
         digest.update(name.encode())
-        digest.update(inspect.getsource(seen[name]).encode())
+        digest.update(_source(seen[name]))
     return digest.hexdigest()[:16]
+
+
+_SOURCES: dict[Callable, bytes] = {}
+
+
+def _source(func: Callable) -> bytes:
+    """The source text of `func`, read once per process (a loop's twins share most kernels)."""
+    text = _SOURCES.get(func)
+    if text is None:
+        text = _SOURCES[func] = inspect.getsource(func).encode()
+    return text
 
 
 def jit(func: Callable, *, bind: dict[str, Callable] | None = None) -> Callable:

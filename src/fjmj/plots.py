@@ -160,10 +160,10 @@ def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
     paper's diagnostics gets diagnostics.png (one panel each) instead of Figs. 4 and 5.
 
     Drawing is mostly matplotlib's text layout, one core per figure: with `workers` = 2
-    (the default where a process can be forked and there are two cores) a forked process
-    draws every other figure while this one draws the rest; a figure it did not write is drawn
-    here. Each PNG is written to a temporary name and renamed into place; the bytes do not
-    depend on which process drew them.
+    (the default where a process can be forked and there are two cores) a forked process and
+    this one take the figures from one queue, dearest first, until none is left; a figure the
+    forked process did not write is drawn here. Each PNG is written to a temporary name and
+    renamed into place; the bytes do not depend on which process drew them.
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -193,16 +193,49 @@ def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
     paths = [out / name for name in names]
     for path in paths:
         path.unlink(missing_ok=True)
-    child = _fork_drawing(figs, names[1::2], out, workers)
-    mine = names if child is None else names[0::2]
-    for name in mine:
-        _save(figs[name](), out / name)
+    order = sorted(names, key=lambda name: -_DRAW_COST.get(name.split("_")[0], 1.0))
+    queue = _Queue(len(order))
+    child = _fork_drawing(figs, order, out, workers, queue)
+    _draw_queued(figs, order, out, queue)
     if child is not None:
         child.join()
-        for name in names[1::2]:
-            if not (out / name).exists():  # the child failed: draw it here
+        for name in order:
+            if not (out / name).exists():  # the child failed on it: draw it here
                 _save(figs[name](), out / name)
+    queue.close()
     return paths
+
+
+#: Relative drawing time of each figure (by the first part of its name; measured on the
+#: paper's 2-link run, about 0.17-0.41 s each): the two drawing processes take the figures
+#: from one queue, dearest first, so that they finish about together.
+_DRAW_COST = {"tracking": 4.0, "fig2": 3.7, "fig3": 3.5, "fig5": 3.0, "fig4": 2.9,
+              "diagnostics": 2.9, "fig6": 2.0, "fig7": 1.7}
+
+
+class _Queue:
+    """The indices 0..count-1 in a pipe, one byte each: each drawing process takes the next
+    one with a read of one byte (atomic), so every figure is drawn once, by whichever process
+    is free first."""
+
+    def __init__(self, count: int) -> None:
+        self.read_end, write_end = os.pipe()
+        os.write(write_end, bytes(range(count)))
+        os.close(write_end)  # an empty pipe now reads as the end
+
+    def take(self) -> int | None:
+        """The next index, or None when every one is taken."""
+        data = os.read(self.read_end, 1)
+        return data[0] if data else None
+
+    def close(self) -> None:
+        os.close(self.read_end)
+
+
+def _draw_queued(figs: dict, order: list[str], out: Path, queue: _Queue) -> None:
+    """Draw the figures `queue` hands out until it is empty."""
+    while (index := queue.take()) is not None:
+        _save(figs[order[index]](), out / order[index])
 
 
 def _save(fig, path: Path) -> None:
@@ -216,21 +249,18 @@ def _save(fig, path: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _draw_all(figs: dict, names: list[str], out: Path) -> None:
-    for name in names:
-        _save(figs[name](), out / name)
-
-
-def _fork_drawing(figs: dict, names: list[str], out: Path, workers: int | None):
-    """A started forked process drawing `names`, or None (one worker, or no fork here)."""
+def _fork_drawing(figs: dict, order: list[str], out: Path, workers: int | None,
+                  queue: _Queue):
+    """A started forked process drawing figures from `queue`, or None (one worker, or no
+    fork here)."""
     import multiprocessing as mp
 
     if workers is None:
         workers = 2 if (os.cpu_count() or 1) >= 2 else 1
-    if workers < 2 or not names or "fork" not in mp.get_all_start_methods() \
+    if workers < 2 or len(order) < 2 or "fork" not in mp.get_all_start_methods() \
             or mp.current_process().daemon:
         return None
-    child = mp.get_context("fork").Process(target=_draw_all, args=(figs, names, out),
+    child = mp.get_context("fork").Process(target=_draw_queued, args=(figs, order, out, queue),
                                            name="fjmj-figures", daemon=True)
     child.start()
     return child
