@@ -122,11 +122,22 @@ def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool
         outdir.OutputError: `out` cannot be used (see `outdir.claim`).
         interrupts.Interrupted: a signal before the loop started.
     """
+    from fjmj import figure_process
+
+    # Forked first (a small process yet): it imports matplotlib on the other core while this
+    # one starts the run.
+    with figure_process.started("figures" in scen.record.outputs) as drawer:
+        return _run_to_dir(scen, out, plant=plant, show_progress=show_progress, engine=engine,
+                           drawer=drawer)
+
+
+def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) -> dict:
+    """`run_to_dir`, its figures drawn by `drawer` (a `figure_process.FigureProcess`)."""
     import time
 
     from tqdm import tqdm
 
-    from fjmj import interrupts, metrics, outdir, plots
+    from fjmj import interrupts, metrics, outdir
     from fjmj.recording.session import record_scenario, versions
     from fjmj.summary import run_summary, write_json
 
@@ -165,7 +176,7 @@ def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool
         figures = []
         figures_start = time.perf_counter()
         if "figures" in scen.record.outputs:
-            figures = plots.plot_run(result, folder / "figures", title=scen.name)
+            figures = drawer.draw(result, folder / "figures", title=scen.name)
         figures_time = time.perf_counter() - figures_start
         outputs = {
             "mcap": recorded.mcap.name if recorded.mcap else None,
