@@ -207,6 +207,7 @@ def main() -> int:
         "reps": args.reps,
         "warmup_s": compile_time,
         "median_s": med,
+        "times_s": times,  # every repetition of every variant, in the order they ran
         "us_per_step": per_step,
         "loop_us_per_executed_step": {k: statistics.median(v) for k, v in loop_us.items()},
         "single_run_ratio": paired("bare_paper", "compiled_recorded"),
