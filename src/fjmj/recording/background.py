@@ -159,8 +159,9 @@ def _shared(fd: int) -> mmap.mmap:
 
 class _RrdEnding:
     """The end of a run's .rrd on a thread of its own: its last send starts at once, its close
-    waits for the run's status (`finish`). Meanwhile the writer's main thread writes the MCAP's
-    last block and closes it: the run's process is waiting then and its core is free, and both
+    waits for the run's status (`close`; `join` waits for the file). Meanwhile the writer's
+    main thread writes the MCAP's last block and closes it: the run's process is waiting then
+    and its core is free, and both
     files release the GIL for much of their ending (zstd, CRCs, fsync; Rerun's encoder), so
     they end side by side. During the run they take turns on the writer's core instead (two
     threads there would only slow the loop on the other core)."""
