@@ -193,7 +193,8 @@ def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
     paths = [out / name for name in names]
     for path in paths:
         path.unlink(missing_ok=True)
-    order = sorted(names, key=lambda name: -_DRAW_COST.get(name.split("_")[0], 1.0))
+    order = sorted(names, key=lambda name: -_DRAW_COST.get(
+        name.removesuffix(".png").split("_")[0], 1.0))
     queue = _Queue(len(order))
     child = _fork_drawing(figs, order, out, workers, queue)
     _draw_queued(figs, order, out, queue)
