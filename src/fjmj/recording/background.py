@@ -98,15 +98,15 @@ class _Slots:
         self.rows = rows
         sizes = [s.size for s in layout]
         per_slot = rows * sum(sizes) * 8
-        self.diag_columns = {spec.key: (sum(sizes[:i]), size)  # key -> (column, size) in D
-                             for i, (spec, size) in enumerate(zip(layout, sizes, strict=True))
-                             if spec.key.startswith("diag/")}
-        first = min((c for c, _ in self.diag_columns.values()), default=0)
-        self.diag_columns = {k: (c - first, size) for k, (c, size) in self.diag_columns.items()}
-        places = [i for i, spec in enumerate(layout) if spec.key in self.diag_columns]
-        if places and places != list(range(places[0], places[0] + len(places))):
-            self.diag_columns = {}  # not side by side in the layout: each on its own
-        width = sum(size for _, size in self.diag_columns.values())
+        places = [i for i, spec in enumerate(layout) if spec.key.startswith("diag/")]
+        if places != list(range(places[0], places[0] + len(places)) if places else []):
+            places = []  # not side by side in the layout: each copied on its own
+        first = sum(sizes[:places[0]]) if places else 0  # the table's first column
+        self.diag_columns = {}  # key -> (column, size) in the (rows, D) table
+        width = 0
+        for i in places:
+            self.diag_columns[layout[i].key] = (width, sizes[i])
+            width += sizes[i]
         self.views: list[dict[str, np.ndarray]] = []
         self.diag: list[np.ndarray] = []  # each slot's (rows, D) diagnostics table
         for slot in range(SLOTS):

@@ -184,11 +184,11 @@ def arrow_columns(archetype: str, per_row: int, **fields: np.ndarray) -> list[_A
     types and values as ``rr.Scalars.columns(...)`` (or Transform3D's, Arrows3D's)
     ``.partition([per_row] * R)`` build, built directly (vectors rounded to float32 as
     Rerun does)."""
+    rows = len(next(iter(fields.values()))) // per_row
+    offsets = pa.array(np.arange(0, rows * per_row + 1, per_row, dtype=np.int32))
     out = []
     for field, descriptor, arrow_type in _column_kinds(archetype):
         values = np.asarray(fields[field])
-        rows = len(values) // per_row
-        offsets = pa.array(np.arange(0, rows * per_row + 1, per_row, dtype=np.int32))
         item = arrow_type.value_type
         if pa.types.is_fixed_size_list(item):
             flat = pa.FixedSizeListArray.from_arrays(
