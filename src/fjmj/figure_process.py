@@ -20,15 +20,14 @@ import mmap
 import multiprocessing as mp
 import os
 import pickle
-import signal
 import sys
-import warnings
 from collections.abc import Iterator
 from multiprocessing import reduction
 from multiprocessing import util as mp_util
 from pathlib import Path
 
-_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+from fjmj import forked
+
 _OPEN: list[FigureProcess] = []  # started and not closed (stopped at exit, forgotten in forks)
 
 
@@ -68,12 +67,8 @@ def _unpack(fd: int, size: int, lengths: list[int]):
     return pickle.loads(view[:size], buffers=buffers)
 
 
-def _serve(conn, parent_end) -> None:
+def _serve(conn) -> None:
     """The drawing process: import matplotlib, then draw each run it is handed."""
-    parent_end.close()  # else the pipe would not close when the run's process dies
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)  # blocked by the fork
     import traceback
 
     from fjmj import plots  # what this process is for: matplotlib, imported while the run runs
@@ -108,21 +103,13 @@ class FigureProcess:
         self.error: str | None = None  # why the process did not draw (None: it did, or none)
         if not (fork and available()):
             return
-        self.conn, child = mp.Pipe()
-        # SIGINT and SIGTERM stay blocked across the fork until the child ignores them (the
-        # run's handler must never run there), and until this one is noted as open (a signal
-        # delivered as they are unblocked cannot leave it unstopped at exit).
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        try:
-            with warnings.catch_warnings():  # fork in a threaded process: it takes no lock
-                warnings.simplefilter("ignore", DeprecationWarning)
-                self.process = mp.get_context("fork").Process(
-                    target=_serve, name="fjmj-figures", args=(child, self.conn))
-                self.process.start()
-            _OPEN.append(self)
-        finally:
-            child.close()
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        forked.start(_serve, "fjmj-figures", noted=self._opened)
+
+    def _opened(self, process, conn) -> None:
+        """Note the process as open (before signals are unblocked: a signal delivered then
+        cannot leave it unstopped at exit)."""
+        self.process, self.conn = process, conn
+        _OPEN.append(self)
 
     def draw(self, result, outdir: str | Path, *, title: str) -> list[Path]:
         """`plots.plot_run(result, outdir, title=title)`, in the drawing process if there is

@@ -26,12 +26,10 @@ import atexit
 import mmap
 import multiprocessing as mp
 import os
-import signal
 import sys
 import threading
 import time
 import traceback
-import warnings
 from dataclasses import dataclass
 from multiprocessing import reduction
 from multiprocessing import util as mp_util
@@ -39,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fjmj import forked
 from fjmj.recording import columns
 
 SLOTS = 3  # blocks that can wait for the writer before the loop waits for it
@@ -47,7 +46,6 @@ SLOTS = 3  # blocks that can wait for the writer before the loop waits for it
 #: last block to send.
 RRD_BATCH_STEPS = 4000
 ABORT_WAIT = 60.0  # s, how long `abort` waits for the writer before killing it
-_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 _ALLOWED: set[int] = set()  # in the writer: the CPUs it may use (`_cores`)
 
 
@@ -306,12 +304,8 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
         return False
 
 
-def _serve(conn, parent_end) -> None:
+def _serve(conn) -> None:
     """The writer process: one recording after another until the run's process goes."""
-    parent_end.close()  # else the pipe would not close when the run's process dies
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)  # blocked by the fork: see _Writer
     _ALLOWED.update(os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else ())
     memory = None
     while True:
@@ -368,22 +362,7 @@ class _Writer:
 
     def __init__(self) -> None:
         self.memory: mmap.mmap | None = None  # the slots' shared memory, as the writer has it
-        self.conn, child = mp.Pipe()
-        # SIGINT and SIGTERM stay blocked across the fork, until the writer ignores them (the
-        # run's handler must never run in the writer); here they are delivered after it.
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        try:
-            with warnings.catch_warnings():
-                # Python >= 3.12 warns about fork in a threaded process; the writer uses no
-                # lock of another thread (numpy, zstandard, files; Rerun cleans up after a
-                # fork).
-                warnings.simplefilter("ignore", DeprecationWarning)
-                self.process = mp.get_context("fork").Process(
-                    target=_serve, name="fjmj-recorder", args=(child, self.conn))
-                self.process.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        child.close()
+        self.process, self.conn = forked.start(_serve, "fjmj-recorder")
 
     def stop(self, *, wait: float) -> None:
         """Tell the writer to exit (it exits anyway when this end closes) and reap it."""
