@@ -2,15 +2,40 @@
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+LOCK := requirements-lock.txt
+# pip itself, pinned (never upgraded blindly); the lock pins everything else, with hashes.
+PIP_VERSION := 26.3.1
 export MUJOCO_GL ?= disable
 
-.PHONY: demo test lint check reproduce bench bench-speed leaderboard tune clean vulkan
+.PHONY: demo test lint check reproduce bench bench-speed leaderboard tune clean vulkan lock \
+	lock-upgrade upgrade-check
 
-$(STAMP): pyproject.toml
+# The venv: exactly the lock's versions (hash-checked), then fjmj itself without dependencies.
+$(STAMP): $(LOCK) pyproject.toml
 	python3 -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet pip==$(PIP_VERSION)
+	$(BIN)/pip install --quiet --require-hashes -r $(LOCK)
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
+
+# The lock, from pyproject.toml, for CPython 3.11 on Linux x86-64 (uv is in the lock and
+# resolves in seconds). `make lock` keeps the pinned versions that still satisfy pyproject.toml
+# (after adding or changing a dependency); `make lock-upgrade` moves every package to the newest
+# release that resolves. Then run a fresh clone's `make test` (README, "Dependencies").
+UV_COMPILE = $(BIN)/uv pip compile pyproject.toml --extra test --python-version 3.11 \
+	--python-platform x86_64-manylinux_2_28 --generate-hashes --quiet --output-file $(LOCK)
+lock: $(STAMP)
+	$(UV_COMPILE)
+lock-upgrade: $(STAMP)
+	$(UV_COMPILE) --upgrade
+
+# Does fjmj still work on the newest releases, without the lock? A throwaway venv and a smoke
+# subset; prints which package broke what (scripts/upgrade_check.py --help).
+# RESOLUTION=lowest-direct checks the lower bounds; UPGRADE_ARGS=--beyond-caps lifts the caps.
+RESOLUTION ?= highest
+UPGRADE_ARGS ?=
+upgrade-check: $(STAMP)
+	$(BIN)/python scripts/upgrade_check.py --resolution $(RESOLUTION) $(UPGRADE_ARGS)
 
 demo: $(STAMP)
 	$(BIN)/fjmj run scenarios/paper_2link.toml
@@ -46,7 +71,8 @@ bench: $(STAMP)
 
 # The committed leaderboard: every shipped controller on scenarios/suite, 2 processes.
 leaderboard: $(STAMP)
-	$(BIN)/fjmj bench --jobs 2 --out runs/leaderboard --command-line "make leaderboard"
+	$(BIN)/fjmj bench --jobs 2 --out runs/leaderboard --command-line "make leaderboard" \
+	  --against docs/leaderboard/results.json
 	cp runs/leaderboard/leaderboard.md docs/leaderboard.md
 	rm -rf docs/leaderboard && cp -r runs/leaderboard/leaderboard docs/leaderboard
 	cp runs/leaderboard/results.csv runs/leaderboard/results.json docs/leaderboard/

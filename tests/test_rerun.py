@@ -5,6 +5,7 @@ import glob
 import io
 import os
 import socket
+import subprocess
 import time
 from pathlib import Path
 
@@ -204,9 +205,7 @@ def _view_errors(state) -> list[str]:
 
 def _open_headless(paths: list[tuple[Path, float | None]]):
     """Spawn a headless viewer, open each path (at sim_time s if given); yield (state, png)."""
-    from rerun.experimental import ViewerClient
-
-    viewer = ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
+    viewer = rr.Viewer.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
                                 executable_path=rerun_executable())
     try:
         for path, time_s in paths:
@@ -253,6 +252,45 @@ def test_headless_viewer_screenshot(run_dir, tmp_path):
     # has one colour and zero spread).
     colours = np.unique((image.reshape(-1, 3) * 255).astype(np.uint8), axis=0)
     assert len(colours) > 200 and image.std() > 0.05
+
+
+@needs_viewer
+def test_the_viewer_opens_paused_at_the_start(run_dir):
+    """`fjmj view` pauses the viewer at t = 0 through the viewer API (rerun-sdk 0.45 took the
+    play state out of blueprints): left alone, the cursor moves; paused, it stays at 0."""
+    from fjmj.recording import viewer as fv
+
+    port = _free_port()
+    cmd = fv.viewer_command(run_dir / "run.rrd", grpc_port=port, headless=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "RERUN_ANALYTICS": "false"},
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not fv.port_in_use(port):
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+        client = rr.Viewer(f"rerun+http://127.0.0.1:{port}/proxy")
+
+        def cursor() -> int | None:
+            recordings = client.get_state().recordings
+            return recordings[0].current_time if recordings else None
+
+        while cursor() is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        start = cursor()
+        time.sleep(1.0)
+        assert cursor() != start  # a loaded recording plays by itself
+        assert fv.pause_at_start(port) == ""
+        time.sleep(0.3)
+        paused = cursor()
+        time.sleep(1.0)
+        assert paused == cursor() == 0
+    finally:
+        fv.stop_group(proc)
+    assert fv.pause_at_start(_free_port(), timeout=1.0).startswith(
+        "could not pause the viewer at t = 0 (")
 
 
 def test_view_web_serves_on_localhost(run_dir):

@@ -269,7 +269,7 @@ def blueprint(panels: dict[str, list[str]], reach: float) -> rrb.Blueprint:
             rrb.Tabs(*tabs, name="figures"),
             column_shares=[2, 3],
         ),
-        rrb.TimePanel(timeline="sim_time", play_state="paused"),
+        rrb.TimePanel(timeline="sim_time"),
         collapse_panels=True,
     )
 
