@@ -1,10 +1,9 @@
 """Regenerate the committed MJCF files in models/ from the presets (run after changing mjcf.py)."""
 
-from pathlib import Path
-
+from fjmj import data
 from fjmj.mjcf import committed_models
 
-MODELS = Path(__file__).resolve().parent.parent / "models"
+MODELS = data.MODELS
 
 if __name__ == "__main__":
     for name, xml in committed_models().items():

@@ -288,7 +288,8 @@ def test_bad_input_errors():
     assert str(err.value) == "/nonexistent/x.toml: cannot read: No such file or directory"
     with pytest.raises(ScenarioError) as err:
         gymnasium.make("fjmj/Paper2Link-v0", overrides=["run.duration=-1"])
-    assert str(err.value) == f"{PAPER}: run.duration: expected a number > 0, got -1"
+    assert str(err.value) == (f"{fe.IDS['fjmj/Paper2Link-v0']}: run.duration: expected a "
+                              "number > 0, got -1")
     with pytest.raises(fe.EnvError) as err:
         fe.FjmjEnv(PAPER, overrides="run.duration=1")
     assert str(err.value) == ("overrides: expected a list of 'key=value' strings, got "

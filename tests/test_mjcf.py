@@ -1,17 +1,16 @@
 """MJCF builder: committed files are reproducible, names are stable, every model steps cleanly."""
 
-from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
 from fjmj import crosscheck as cc
-from fjmj import mjcf
+from fjmj import data, mjcf
 from fjmj.params import PRESETS, paper_2link
 from fjmj.plant import MujocoPlant
 
-MODELS = Path(__file__).resolve().parent.parent / "models"
+MODELS = data.MODELS
 
 
 @pytest.mark.parametrize("name", sorted(mjcf.committed_models()))

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from fjmj import cli
+from fjmj import cli, deps
 from fjmj import dynamics as dyn
 from fjmj.constraints import Bounds
 from fjmj.controllers.paper import PaperState, paper_law
@@ -154,7 +154,7 @@ def test_foxglove_topics_schemas_and_metadata(rich):
         assert meta["fjmj.scenario"]["text"] == scen.text
         assert meta["fjmj.model"]["mjcf"] == scen.mjcf_xml()
         assert meta["fjmj.run"]["seed"] == "0"
-        assert set(meta["fjmj.versions"]) == {"fjmj", "mujoco", "numpy", "python"}
+        assert meta["fjmj.versions"] == deps.versions()  # fjmj, mujoco, numpy, numba, rerun-sdk…
         n = 2
         for _schema, channel, message in reader.iter_messages(topics=["/state", "/tf"]):
             ns = message.log_time

@@ -50,8 +50,8 @@ def test_help_shows_the_default_ports(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "--port PORT web viewer (HTTP) port, with --web (default 9090; a free port if that " \
            "one is in use)" in text
-    assert "--grpc-port GRPC_PORT port of the gRPC server the web viewer reads from, with " \
-           "--web (default 9876; a free port if that one is in use)" in text
+    assert "--grpc-port GRPC_PORT port of the viewer's gRPC server (the web viewer reads the " \
+           "recording from it; default 9876; a free port if that one is in use)" in text
     assert (viewer.WEB_PORT, viewer.GRPC_PORT) == (9090, 9876)  # Rerun's own defaults
 
 
@@ -85,6 +85,9 @@ def test_the_url_and_the_command_carry_both_ports(tmp_path):
     assert viewer.viewer_command(rrd, web=True, port=4321, grpc_port=5678)[1:] == [
         "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", "4321", "--port", "5678",
         str(rrd)]
+    assert viewer.viewer_command(rrd, grpc_port=5678)[1:] == ["--port", "5678", str(rrd)]
+    assert viewer.viewer_command(rrd, grpc_port=5678, headless=True)[1:] == [
+        "--headless", "--port", "5678", str(rrd)]
 
 
 @pytest.mark.parametrize("web", [True, False])
@@ -95,15 +98,16 @@ def test_a_failing_viewer_gets_the_right_advice(tmp_path, monkeypatch, capsys, w
     rrd = tmp_path / "x.rrd"
     rrd.write_bytes(b"")
     port, grpc = _free_port(), _free_port()
-    args = ["view", str(rrd)] + (["--web", "--port", str(port), "--grpc-port", str(grpc)]
-                                 if web else [])
+    args = ["view", str(rrd), "--grpc-port", str(grpc)] + (["--web", "--port", str(port)]
+                                                           if web else [])
     assert cli.main(args) == 2
     if web:
         cmd = (f"{false} --web-viewer --bind 127.0.0.1 --web-viewer-port {port} --port {grpc} "
                f"{rrd}")
         advice = "its messages are above"
     else:
-        cmd, advice = f"{false} {rrd}", "without a display, use --web or --save FILE.rrd"
+        cmd = f"{false} --port {grpc} {rrd}"
+        advice = "without a display, use --web or --save FILE.rrd"
     out = capsys.readouterr()
     assert out.err == f"fjmj view: error: the Rerun viewer exited with code 1 ({cmd}); {advice}\n"
     assert out.out == ("" if web else f"opening {rrd} in the Rerun viewer\n")

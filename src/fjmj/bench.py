@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjmj import metrics
+from fjmj import data, deps, metrics
 from fjmj.errors import UserError
 from fjmj.summary import strict, write_json, write_text
 
@@ -67,15 +68,24 @@ class BenchError(UserError, ValueError):
     """A bad suite or controller list: one line."""
 
 
-def suite_files(suite: str | Path) -> list[Path]:
-    """The scenario files of a suite folder, sorted by name."""
-    folder = Path(suite)
+def suite_files(suite: str | Path | None) -> list[Path]:
+    """The scenario files of a suite folder (None: the shipped suite), sorted by name."""
+    folder = data.SUITE if suite is None else Path(suite)
     if not folder.is_dir():
         raise BenchError(f"--suite {folder}: not a folder")
     files = sorted(folder.glob("*.toml"))
     if not files:
         raise BenchError(f"--suite {folder}: no scenario files (*.toml) in it")
     return files
+
+
+def suite_label(suite: str | Path | None) -> str:
+    """How the leaderboard names a suite: ``scenarios/suite`` for the shipped one (its name in
+    a checkout), else the folder as given (relative to here when below it)."""
+    if suite is None or Path(suite).resolve() == data.SUITE.resolve():
+        return "scenarios/suite"
+    rel = os.path.relpath(suite)
+    return str(suite) if rel.startswith("..") else rel
 
 
 def entries(names: list[str] | None, plugins: list[str] = ()) -> list[Entry]:
@@ -129,7 +139,8 @@ class RunRow:
 
 def run_job(job: Job) -> RunRow:
     """Run one scenario × controller (in a worker process or in this one)."""
-    from fjmj.recording.session import record_scenario, versions
+    from fjmj.deps import versions
+    from fjmj.recording.session import record_scenario
     from fjmj.scenario import load_scenario
     from fjmj.summary import run_summary
 
@@ -191,7 +202,8 @@ MARGIN_NAMES = ("z1", "x2", "x3", "x4")
 
 
 def flat_row(row: RunRow, versions: dict) -> dict:
-    """One results.csv/json row: scenario, controller, every metric, the versions."""
+    """One results.csv/json row: scenario, controller, every metric, the versions
+    (``fjmj_version``, ``mujoco_version``, … as `fjmj.deps.versions` names them)."""
     out = {"scenario": row.scenario, "controller": row.controller}
     for key, value in row.metrics.items():
         if key == "min_margin":
@@ -201,9 +213,64 @@ def flat_row(row: RunRow, versions: dict) -> dict:
             out[key] = value
     out["message"] = row.message
     out["engine"] = row.engine
-    out["fjmj_version"] = versions["fjmj"]
-    out["mujoco_version"] = versions["mujoco"]
+    for name, version in versions.items():
+        out[f"{name.replace('-', '_')}_version"] = version
     return out
+
+
+def flat_rows(rows: list[RunRow], versions: dict | None = None) -> list[dict]:
+    """`flat_row` of every row, with this interpreter's versions by default."""
+    if versions is None:
+        versions = deps.versions()
+    return [flat_row(r, versions) for r in rows]
+
+
+#: Columns that differ between regenerations of the same results (machine load).
+VOLATILE = frozenset({"wall_time", "real_time_factor"})
+
+
+def row_differences(new: dict, old: dict) -> tuple[float, str]:
+    """(largest relative difference, its column) between two rows of the same cell over
+    every column but the versions and VOLATILE; inf where a status, a message or a missing
+    value differs, (0.0, "") where none does."""
+    worst, where = 0.0, ""
+    for key, value in new.items():
+        if key in VOLATILE or key.endswith("_version"):
+            continue
+        other = old.get(key)
+        if isinstance(value, int | float) and isinstance(other, int | float) \
+                and not isinstance(value, bool):
+            scale = max(abs(value), abs(other))
+            diff = 0.0 if value == other else abs(value - other) / scale
+        else:
+            diff = 0.0 if value == other else float("inf")
+        if diff > worst:
+            worst, where = diff, key
+    return worst, where
+
+
+def compare_with(path: Path, flat: list[dict]) -> list[str]:
+    """Warnings on how `flat` (results.json rows) compares with the earlier results at
+    `path`: another MuJoCo made them, and how many of the shared cells differ, by how much."""
+    import json
+
+    notes = [deps.other_mujoco(path, str(path))]
+    try:
+        old = {(r["scenario"], r["controller"]): r for r in json.loads(path.read_text())}
+    except (OSError, ValueError, TypeError, KeyError):
+        return [n for n in notes if n] + [f"{path}: not a results.json; not compared"]
+    differ, worst, at = 0, 0.0, ""
+    shared = [r for r in flat if (r["scenario"], r["controller"]) in old]
+    for row in shared:
+        diff, column = row_differences(row, old[(row["scenario"], row["controller"])])
+        if diff > 0:
+            differ += 1
+            if diff > worst:
+                worst, at = diff, f"{column} of {row['scenario']} × {row['controller']}"
+    if differ:
+        notes.append(f"{differ} of {len(shared)} rows differ from {path}, by up to "
+                     f"{worst:.2g} relative ({at})")
+    return [n for n in notes if n]
 
 
 def ranked(rows: list[RunRow]) -> dict[str, list[RunRow]]:
@@ -254,9 +321,9 @@ def leaderboard_markdown(rows: list[RunRow], chosen: list[Entry], *, suite: str,
         "",
         f"Generated by `{command}`; do not edit by hand. Suite: `{suite}` "
         f"({len(table)} scenarios × {len(names)} controllers = {len(rows)} runs). "
-        f"fjmj {versions['fjmj']}, MuJoCo {versions['mujoco']}, numpy {versions['numpy']}; "
-        f"engine: {', '.join(sorted({r.engine for r in rows}))} (the compiled loop gives the "
-        "numpy path's bits, `tests/test_engine.py`).",
+        f"Versions: {deps.describe(versions)}; engine: "
+        f"{', '.join(sorted({r.engine for r in rows}))} (the compiled loop gives the numpy "
+        "path's bits, `tests/test_engine.py`).",
         "",
         f"**Ranking rule:** {metrics.RANKING_RULE}. Runs that stop early stay in the tables "
         "with their status; nothing is dropped. Metrics after settling use each scenario's "
@@ -303,12 +370,12 @@ def write_outputs(rows: list[RunRow], chosen: list[Entry], out: str | Path, *, s
                   command: str, plot_dir: str = "leaderboard") -> dict[str, Path]:
     """leaderboard.md, results.csv, results.json and the PNGs into `out`."""
     from fjmj import plots
-    from fjmj.recording.session import versions as get_versions
+    from fjmj.deps import versions as get_versions
 
     out = Path(out)
     (out / plot_dir).mkdir(parents=True, exist_ok=True)
     versions = get_versions()
-    flat = [flat_row(r, versions) for r in rows]
+    flat = flat_rows(rows, versions)
     write_json(out / "results.json", flat)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(flat[0]), lineterminator="\n")

@@ -94,6 +94,17 @@ def _load(path: str, overrides: list[str], plugin: str | None = None):
     return load_scenario(path, overrides=overrides, plugin=plugin)
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    """List the shipped scenarios: the names `fjmj run NAME` accepts, and what each is."""
+    from fjmj import data
+
+    table = data.shipped()
+    width = max(map(len, table))
+    for name, path in table.items():
+        print(f"{name:<{width}}  {data.summary(path)}")
+    return 0
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     """Check a scenario file without running it."""
     scen = _load(args.scenario, args.set, args.controller)
@@ -113,7 +124,8 @@ def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool
     is raised); once it runs, it is finished as ``interrupted``.
 
     summary.json says which engine ran and its timings (s): compile (the compiled loop's
-    first compile or cache load, outside the loop), loop (the closed loop, with the
+    first compile or cache load, outside the loop; compile_source says which: "compiled",
+    "cache" or "memory", null on the numpy path), loop (the closed loop, with the
     recorder's per-block work: handing each block to the writer process, or writing it),
     recording (that work plus finishing the MCAP and the .rrd after the loop), figures and
     total.
@@ -137,10 +149,11 @@ def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) 
 
     from tqdm import tqdm
 
-    from fjmj import interrupts, metrics, outdir
-    from fjmj.recording.session import record_scenario, versions
+    from fjmj import deps, interrupts, metrics, outdir
+    from fjmj.recording.session import record_scenario
     from fjmj.summary import run_summary, write_json
 
+    _warn("run", deps.other_mujoco(Path(out) / "summary.json", f"the earlier run in {out}"))
     existed = Path(out).exists()
     with outdir.claim(out) as folder:
         try:
@@ -183,11 +196,12 @@ def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) 
             "rrd": recorded.rrd.name if recorded.rrd else None,
             "figures": [f"figures/{p.name}" for p in figures],
         }
-        timings = {"compile": result.compile_time, "loop": result.wall_time,
+        timings = {"compile": result.compile_time, "compile_source": result.compile_source,
+                   "loop": result.wall_time,
                    "recording": recorded.block_time + recorded.record_time,
                    "recording_close": recorded.record_time, "figures": figures_time,
                    "total": time.perf_counter() - began}
-        data = run_summary(scen, result, met, versions=versions(), outputs=outputs,
+        data = run_summary(scen, result, met, versions=deps.versions(), outputs=outputs,
                            timings=timings)
         write_json(folder / "summary.json", data)
     return data
@@ -246,7 +260,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.jobs < 1:
         raise UserError(f"--jobs: expected a whole number >= 1, got {args.jobs}")
-    files = bench.suite_files(args.suite)
+    files = bench.suite_files(args.suite)  # the shipped suite when None
     names = [c.strip() for c in args.controllers.split(",") if c.strip()] \
         if args.controllers is not None else None
     chosen = bench.entries(names, args.controller)
@@ -265,12 +279,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
                                progress=progress)
     finally:
         bar.close()
-    suite = os.path.relpath(args.suite) if not os.path.relpath(args.suite).startswith("..") \
-        else str(args.suite)
+    suite = bench.suite_label(args.suite)
+    earlier = Path(args.against) if args.against else out / "results.json"
+    notes = bench.compare_with(earlier, bench.flat_rows(rows)) if earlier.is_file() else []
     paths = bench.write_outputs(rows, chosen, out, suite=suite,
                                 command=args.command_line or "fjmj bench")
     print(f"{len(rows)} runs; wrote {paths['leaderboard']}, {paths['csv']}, {paths['json']} "
           f"and {out / 'leaderboard'}/*.png")
+    for note in notes:
+        _warn("bench", note)
     return 0
 
 
@@ -292,23 +309,28 @@ def cmd_view(args: argparse.Namespace) -> int:
     if args.save:
         print(f"wrote {viewer.save_rrd(rrd, args.save)}")
         return 0
+    port, port_note = (viewer.choose_port(args.port, viewer.WEB_PORT, flag="--port")
+                       if args.web else (None, ""))
+    grpc, grpc_note = viewer.choose_port(args.grpc_port, viewer.GRPC_PORT, flag="--grpc-port",
+                                         taken=(port,) if port else ())
+    for line in (port_note, grpc_note):
+        _warn("view", line)
     if args.web:
-        port, port_note = viewer.choose_port(args.port, viewer.WEB_PORT, flag="--port")
-        grpc, grpc_note = viewer.choose_port(args.grpc_port, viewer.GRPC_PORT,
-                                             flag="--grpc-port", taken=(port,))
-        for line in (port_note, grpc_note):
-            _warn("view", line)
         cmd = viewer.viewer_command(rrd, web=True, port=port, grpc_port=grpc)
         ready = (port, grpc)
+    else:
+        cmd, ready = viewer.viewer_command(rrd, grpc_port=grpc), (grpc,)
+        print(f"opening {rrd} in the Rerun viewer", flush=True)
 
-        def announce() -> None:
+    def opened() -> None:
+        if args.web:  # the viewer runs in the browser, which the viewer API does not reach
             print(f"serving {rrd} on Rerun's web viewer: {viewer.web_url(port, grpc)}",
                   flush=True)
-    else:
-        cmd, ready, announce = viewer.viewer_command(rrd), (), None
-        print(f"opening {rrd} in the Rerun viewer", flush=True)
+        else:
+            _warn("view", viewer.pause_at_start(grpc))
+
     try:
-        code = viewer.spawn_viewer(cmd, ready_ports=ready, on_ready=announce)
+        code = viewer.spawn_viewer(cmd, ready_ports=ready, on_ready=opened)
     except viewer.ViewerStopped as exc:
         print(f"fjmj view: stopped by {signal.Signals(exc.signum).name}; the Rerun viewer is "
               "closed", file=sys.stderr)
@@ -347,15 +369,14 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Reproduce the paper's Section 4: figures and the claims table."""
+    from fjmj import deps
     from fjmj.reproduction import DEFAULT_SCENARIO, reproduce
 
+    report = Path(args.out) / "reproduction.md"
+    _warn("reproduce", deps.other_mujoco(report, str(report)))
     data = reproduce(args.out, scenario=args.scenario or DEFAULT_SCENARIO)
     print(data["markdown"].split("## Figures")[0])
     return 0
-
-
-def _suite_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "scenarios" / "suite"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -385,8 +406,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default=None, help="output file (default: stdout)")
     p.set_defaults(func=cmd_export_model)
 
+    p = sub.add_parser("scenarios", help="list the shipped scenarios (fjmj run NAME runs one)")
+    p.set_defaults(func=cmd_scenarios)
+
     p = sub.add_parser("validate", help="check a scenario file without running it")
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="a scenario file, or a shipped scenario's name")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key, e.g. controller.H=5 (repeatable)")
     p.add_argument("--controller", default=None, metavar="MODULE:FACTORY",
@@ -395,7 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("run", help="run a scenario headless")
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="a scenario file, or a shipped scenario's name "
+                                    "(fjmj scenarios lists them)")
     p.add_argument("--out", default=None, help="output folder (default runs/<scenario name>)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key, e.g. controller.H=5 (repeatable)")
@@ -412,7 +437,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("bench", help="run a scenario suite × controllers, write a leaderboard")
-    p.add_argument("--suite", default=str(_suite_dir()), help="folder of scenario files")
+    p.add_argument("--suite", default=None,
+                   help="folder of scenario files (default: the shipped suite)")
     p.add_argument("--controllers", default=None, metavar="A,B,...",
                    help="comma-separated entries or controller kinds (default: every shipped "
                         "controller and the paper law's ablations)")
@@ -423,6 +449,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/bench", help="output folder")
     p.add_argument("--record", action="store_true", help="write MCAP and Rerun files per run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--against", default=None, metavar="RESULTS.json",
+                   help="earlier results to compare with (default: OUT/results.json if there): "
+                        "warns when they came from another MuJoCo and counts the rows that "
+                        "differ")
     p.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_bench)
 
@@ -446,8 +476,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"web viewer (HTTP) port, with --web (default {viewer.WEB_PORT}; a free "
                         "port if that one is in use)")
     p.add_argument("--grpc-port", type=int, default=None,
-                   help=f"port of the gRPC server the web viewer reads from, with --web "
-                        f"(default {viewer.GRPC_PORT}; a free port if that one is in use)")
+                   help=f"port of the viewer's gRPC server (the web viewer reads the recording "
+                        f"from it; default {viewer.GRPC_PORT}; a free port if that one is in "
+                        "use)")
     p.add_argument("--allow-damaged", action="store_true", help=damaged_help)
     p.set_defaults(func=cmd_view)
 
@@ -471,9 +502,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fjmj`` console script; returns the exit code."""
+    from fjmj import deps
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        deps.check(extras=("ray",) if getattr(args, "executor", None) == "ray" else ())
         return int(args.func(args))
     except UserError as exc:
         print(f"fjmj {args.verb}: error: {exc}", file=sys.stderr)

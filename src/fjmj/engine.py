@@ -314,12 +314,23 @@ class Loop:
         code, k = self._fn(k0, k1, *self._args)
         return int(code), int(k)
 
-    def prepare(self, notify: Callable[[str], None] | None, what: str) -> float:
-        """Compile (or load from the cache) with an empty run; its wall time, s.
+    def prepare(self, notify: Callable[[str], None] | None, what: str) -> tuple[float, str]:
+        """Compile the loop, or load it from numba's disk cache, with an empty run.
 
-        When it takes longer than half a second, `notify` hears about it before and after,
-        so a first compile is never a silent wait.
+        A compile that takes longer than half a second is announced to `notify` before and
+        after, so a first compile is never a silent wait; a cache load (about 0.5-1 s, mostly
+        numba importing its own implementations) is not announced.
+
+        Returns:
+            (wall time s, source): source "compiled", "cache" or "memory" (this process had
+            the loop already), from numba's statistics of the loop's dispatcher.
         """
+        fn = self._fn
+        if fn.overloads:
+            start = time.perf_counter()
+            self.run(0, 0)
+            return time.perf_counter() - start, "memory"
+        cached = _cache_has_entries(fn)
         shown = []
 
         def announce() -> None:
@@ -330,16 +341,29 @@ class Loop:
         timer = threading.Timer(0.5, announce)
         timer.daemon = True
         start = time.perf_counter()
-        timer.start()
+        if not cached:
+            timer.start()
         try:
             self.run(0, 0)
         finally:
             timer.cancel()
         elapsed = time.perf_counter() - start
-        if shown and notify is not None:
+        source = "cache" if sum(fn.stats.cache_hits.values()) and \
+            not sum(fn.stats.cache_misses.values()) else "compiled"
+        if source == "compiled" and (shown or elapsed > 0.5) and notify is not None:
             notify(f"compiled {self.law.name} for {what} in {elapsed:.1f} s (cached for later "
                    "runs)")
-        return elapsed
+        return elapsed, source
+
+
+def _cache_has_entries(fn) -> bool:
+    """Whether numba's disk cache holds a fresh index for the dispatcher `fn` (one written for
+    the source file as it is now: numba then loads from there unless the index lacks this
+    signature); False when that cannot be told."""
+    try:
+        return bool(fn._cache._cache_file._load_index())
+    except (AttributeError, OSError, ValueError, EOFError):  # other internals: announce
+        return False
 
 
 def plant_chain(plant):

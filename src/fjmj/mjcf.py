@@ -412,7 +412,7 @@ def _xml_text(params: RobotParams, *, timestep: float, integrator: str,
 
 
 def committed_models() -> dict[str, str]:
-    """File name -> MJCF text of every model committed under models/."""
+    """File name -> MJCF text of every model committed under models/ (`fjmj.data.MODELS`)."""
     from fjmj.params import paper_2link
 
     return {

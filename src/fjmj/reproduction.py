@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import platform
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
-from fjmj import __version__, metrics, observers, plots
+from fjmj import data, deps, metrics, observers, plots
 from fjmj.constraints import Bounds, constrained_quantities
 from fjmj.controllers.paper import design_conditions, sdf
 from fjmj.recording.session import record_scenario
@@ -19,7 +17,7 @@ from fjmj.runner import RunResult
 from fjmj.scenario import Scenario, load_scenario
 
 MAIN_VARIANT = "paper observer, mujoco"
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_2link.toml"
+DEFAULT_SCENARIO = data.SCENARIOS / "paper_2link.toml"
 
 
 def with_observer(scen: Scenario, kind: str, gain: float = 1.0) -> Scenario:
@@ -91,8 +89,7 @@ def reproduce(out_dir: str | Path, *, scenario: str | Path = DEFAULT_SCENARIO,
         f"Scenario: `scenarios/{Path(scenario).name}` (Table 1 robot, d = 1/(1+t) + 1, "
         "x_d = 0.5 sin t, every F = 5, zero initial state, Section 4's k, r, l, ω, λ; "
         f"H = {main_scen.gains.H:g}, which the paper does not give).",
-        f"Versions: fjmj {__version__}, MuJoCo {mujoco.__version__}, numpy {np.__version__}, "
-        f"Python {platform.python_version()}.",
+        f"Versions: {deps.describe(deps.versions())}.",
         "",
         "Claims are judged with thresholds the paper does not state: tracking "
         f"max |z1| <= {metrics.TRACKING_THRESHOLD:g} rad for t >= {metrics.SETTLE_TIME:g} s, "

@@ -79,6 +79,9 @@ class RunResult:
     arrays: dict[str, np.ndarray] = field(repr=False)  # t (s), x, x_d, u, d, margins, ...
     engine: str = "numpy"  # the path that ran: "numpy" or "compiled"
     compile_time: float = 0.0  # s, compiling (or loading) the compiled loop, outside wall_time
+    #: where the compiled loop came from: "compiled" (numba compiled it), "cache" (loaded from
+    #: numba's disk cache), "memory" (this process had it); None on the numpy path
+    compile_source: str | None = None
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key]
@@ -185,11 +188,11 @@ def run_closed_loop(
         loop = Loop(law, plant, substeps, rows=rows, noise=noise, sensors=sensors,
                     delay=measurement_delay, tip=ctx.tip)
         plant_kind = "the analytic plant" if isinstance(plant, AnalyticPlant) else "MuJoCo"
-        compile_time = loop.prepare(notify, plant_kind)
+        compile_time, source = loop.prepare(notify, plant_kind)
         return _drive(ctx, _compiled_chunk(ctx, loop), progress, on_block, block,
-                      engine="compiled", compile_time=compile_time)
+                      engine="compiled", compile_time=compile_time, compile_source=source)
     return _drive(ctx, _numpy_chunk(ctx), progress, on_block, block, engine="numpy",
-                  compile_time=0.0)
+                  compile_time=0.0, compile_source=None)
 
 
 _ROW_KEYS = ("t", "x", "y", "ref", "u", "d", "f_tip", "lower", "upper", "d_lower", "d_upper",
@@ -263,7 +266,7 @@ Chunk = Callable[[int, int], tuple]
 
 
 def _drive(ctx: _Context, chunk: Chunk, progress, on_block, block: int, *, engine: str,
-           compile_time: float) -> RunResult:
+           compile_time: float, compile_source: str | None) -> RunResult:
     """Run the chunks of the whole grid, with the progress and block callbacks between them.
 
     Under `interrupts.handled` (``fjmj run``) a SIGINT or SIGTERM ends the run after the chunk
@@ -306,7 +309,7 @@ def _drive(ctx: _Context, chunk: Chunk, progress, on_block, block: int, *, engin
                      plant="analytic" if isinstance(ctx.plant, AnalyticPlant) else "mujoco",
                      n_samples=recorded, dt=ctx.control_period, wall_time=wall,
                      violation=violation, arrays=trimmed, engine=engine,
-                     compile_time=compile_time)
+                     compile_time=compile_time, compile_source=compile_source)
 
 
 def _recorded_rows(ctx: _Context) -> int:

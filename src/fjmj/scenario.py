@@ -802,7 +802,8 @@ def load_scenario(path: str | Path, *, overrides: list[str] | tuple[str, ...] = 
     """Read, override and validate a scenario file; raises `ScenarioError` (one line).
 
     Args:
-        path: the TOML file.
+        path: the TOML file, or the name of a shipped scenario (``paper_2link``,
+            ``suite/arm3``; `fjmj.data.find`) where no such file exists.
         overrides: ``key=value`` assignments applied after `controller` (see `apply_override`).
         controller: a ``[controller]`` table that replaces the file's (how `fjmj bench` puts
             its controllers on a suite scenario).
@@ -815,8 +816,31 @@ def load_scenario(path: str | Path, *, overrides: list[str] | tuple[str, ...] = 
             `loads`).
         PluginError: `plugin` cannot be imported.
     """
+    path = resolve(path)
     return loads(read_text(path), file=str(path), overrides=overrides, controller=controller,
                  plugin=plugin)
+
+
+def resolve(path: str | Path) -> Path:
+    """`path` itself when it exists or names a folder, else the shipped scenario of that name
+    (`fjmj.data.find`), else `path` (which `read_text` then refuses).
+
+    Raises:
+        ScenarioError: a bare name (no folder in it) that is neither a file nor a shipped
+            scenario.
+    """
+    from fjmj import data
+
+    path = Path(path)
+    if path.exists():
+        return path
+    found = data.find(str(path))
+    if found is not None:
+        return found
+    if len(path.parts) == 1:
+        raise ScenarioError(f"{_shown(str(path))}: no such file, and no shipped scenario of "
+                            "that name (`fjmj scenarios` lists them)")
+    return path
 
 
 def loads(text: str, *, file: str = "<scenario>", overrides: list[str] | tuple[str, ...] = (),

@@ -23,18 +23,17 @@ controller into a policy; `RecordEpisode` writes each episode as ``fjmj run`` wr
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium
 
+from fjmj import data
 from fjmj.envs.core import CONTROL_WEIGHT, TRACKING_WEIGHT, UNLIMITED_ACTION_BOUND, EnvError
 from fjmj.envs.dmenv import DmEnv
 from fjmj.envs.gym_env import FjmjEnv, ResetNeeded, flat
 from fjmj.envs.policy import ControllerPolicy
 from fjmj.envs.recording import RecordEpisode
 
-#: The repository's scenarios folder (where ``fjmj bench`` finds its suite too).
-SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
+#: The shipped scenarios (package data; `fjmj.data`).
+SCENARIOS = data.SCENARIOS
 #: Registered id -> scenario file (None: the caller gives ``scenario=``).
 IDS = {
     "fjmj/Scenario-v0": None,

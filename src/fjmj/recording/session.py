@@ -3,27 +3,17 @@
 from __future__ import annotations
 
 import json
-import platform
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import mujoco
-import numpy as np
-
-from fjmj import __version__, runner
+from fjmj import deps, runner
 from fjmj.recording import background, columns
 from fjmj.recording.mcap_writer import McapRecorder
 from fjmj.runner import RunResult
 
 #: How `record_scenario` writes: in a forked writer process, or in the run's own process.
 WRITERS = ("process", "inline")
-
-
-def versions() -> dict[str, str]:
-    """Versions of fjmj, MuJoCo, numpy and Python."""
-    return {"fjmj": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
-            "python": platform.python_version()}
 
 
 def metadata(scen, *, plant: str) -> dict[str, dict[str, str]]:
@@ -34,7 +24,7 @@ def metadata(scen, *, plant: str) -> dict[str, dict[str, str]]:
                           "overrides": json.dumps(list(scen.overrides)),
                           "controller_table": json.dumps(scen.controller_table)},
         "fjmj.model": {"mjcf": scen.mjcf_xml()},
-        "fjmj.versions": versions(),
+        "fjmj.versions": deps.versions(),
         "fjmj.run": {
             "seed": str(scen.run.seed), "plant": plant, "n": str(scen.params.n),
             "control_period": repr(scen.run.control_period),

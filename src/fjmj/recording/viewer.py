@@ -23,7 +23,7 @@ import threading
 import time
 from pathlib import Path
 
-from fjmj.errors import UserError
+from fjmj.errors import UserError, one_line
 from fjmj.params import RobotParams
 from fjmj.recording.mcap_reader import Recording, RecordingError, load
 from fjmj.recording.mcap_writer import PARTIAL_SUFFIX
@@ -192,14 +192,40 @@ def web_url(port: int, grpc_port: int) -> str:
 
 
 def viewer_command(rrd: Path, *, web: bool = False, port: int = WEB_PORT,
-                   grpc_port: int = GRPC_PORT) -> list[str]:
-    """The command line that shows `rrd` natively or (web) on Rerun's web viewer on 127.0.0.1,
-    with its web viewer on `port` and its gRPC server on `grpc_port`."""
+                   grpc_port: int = GRPC_PORT, headless: bool = False) -> list[str]:
+    """The command line that shows `rrd` natively (or `headless`, with no window) or (web) on
+    Rerun's web viewer on 127.0.0.1, with its web viewer on `port` and its gRPC server, which
+    the viewer API reaches, on `grpc_port`."""
     cmd = [rerun_executable()]
     if web:
-        cmd += ["--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(port),
-                "--port", str(grpc_port)]
-    return [*cmd, str(rrd)]
+        cmd += ["--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
+    elif headless:
+        cmd += ["--headless"]
+    return [*cmd, "--port", str(grpc_port), str(rrd)]
+
+
+def pause_at_start(grpc_port: int, *, timeout: float = 10.0) -> str:
+    """Pause the viewer serving on 127.0.0.1:`grpc_port` at sim_time 0, once its recording has
+    loaded (a blueprint no longer carries a play state since rerun-sdk 0.45, so it is set
+    through the viewer API); a note on what failed ("" if it worked).
+
+    A viewer left playing is still a working viewer, so a failure is a note, not an error.
+    """
+    import rerun as rr
+
+    try:
+        viewer = rr.Viewer(f"rerun+http://127.0.0.1:{grpc_port}/proxy")
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            state = viewer.get_state()
+            if state.recordings and not state.loading:
+                break
+            time.sleep(0.1)
+        viewer.set_time("sim_time", duration=0.0, play_state="paused")
+    except Exception as exc:  # the viewer API's errors are not one type; the viewer runs on
+        return (f"could not pause the viewer at t = 0 ({type(exc).__name__}: "
+                f"{one_line(str(exc), 120)})")
+    return ""
 
 
 class ViewerStopped(Exception):

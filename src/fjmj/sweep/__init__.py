@@ -172,8 +172,10 @@ def run_sweep(spec: SweepSpec, *, out: str | Path | None = None, jobs: int = 1,
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise SweepError(f"--jobs: expected a whole number >= 1, got {jobs}")
     preflight(executor, address)
+    from fjmj.scenario import resolve
+
     try:
-        text = Path(spec.scenario).read_text()
+        text = resolve(spec.scenario).read_text()
     except OSError as exc:
         raise SweepError(f"{spec.scenario}: cannot read: {exc.strerror}") from None
     entries = bench.entries(list(spec.controllers)) if spec.controllers is not None else None
@@ -240,7 +242,10 @@ def _raise_interrupt(signum, frame):
 
 def _describe(spec: SweepSpec, fp: str) -> list[str]:
     """Lines of sweep.md saying what was swept and how runs were seeded."""
-    lines = [f"- seed {spec.seed}, fingerprint `{fp}`"]
+    from fjmj import deps
+
+    lines = [f"- seed {spec.seed}, fingerprint `{fp}`",
+             f"- versions: {deps.describe(deps.versions())}"]
     lines += [f"- grid `{g.text}`" for g in spec.grids]
     lines += [f"- sample `{s.text}`" for s in spec.samples]
     lines += [f"- runs per grid point: {spec.runs}" if spec.grids else f"- runs: {spec.runs}"]
@@ -257,7 +262,7 @@ def _describe(spec: SweepSpec, fp: str) -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``fjmj sweep`` arguments."""
-    parser.add_argument("scenario", help="the scenario file")
+    parser.add_argument("scenario", help="the scenario file, or a shipped scenario's name")
     parser.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                         help="sweep KEY over these TOML values (repeatable: the cartesian "
                              "product)")

@@ -52,7 +52,10 @@ def metric_columns() -> list[str]:
 def make_row(job: RunJob, *, status: str, message: str, steps: int = 0,
              seed: int | None = None, metrics: dict | None = None) -> dict:
     """One row: run, variant, controller, the swept values, run.seed, status, message,
-    steps (control steps simulated), then every metric (None where missing)."""
+    steps (control steps simulated), every metric (None where missing), then the versions
+    that ran it (``fjmj_version``, ``mujoco_version``, …; a Ray worker's own)."""
+    from fjmj.deps import versions
+
     row = {"run": job.index, "variant": job.variant, "controller": job.controller}
     for key, value in job.values.items():
         row.update(value_columns(key, value))
@@ -65,6 +68,8 @@ def make_row(job: RunJob, *, status: str, message: str, steps: int = 0,
             row[col] = metrics["min_margin"][MARGIN_NAMES.index(col.removeprefix("min_margin_"))]
         else:
             row[col] = metrics.get(col)
+    for name, version in versions().items():
+        row[f"{name.replace('-', '_')}_version"] = version
     return row
 
 
