@@ -7,7 +7,7 @@ LOCK := requirements-lock.txt
 PIP_VERSION := 26.3.1
 export MUJOCO_GL ?= disable
 
-.PHONY: demo test lint check reproduce bench bench-speed leaderboard tune clean vulkan lock \
+.PHONY: demo test lint check reproduce bench bench-speed leaderboard tune clean vulkan browser lock \
 	lock-upgrade upgrade-check
 
 # The venv: exactly the lock's versions (hash-checked), then fjmj itself without dependencies.
@@ -62,24 +62,44 @@ vulkan:
 	    --no-install-recommends mesa-vulkan-drivers >/dev/null; \
 	else echo "note: no software Vulkan driver; the headless viewer test will be skipped"; fi
 
-test: $(STAMP) vulkan
+# Headless Chromium and its driver for the leaderboard.html browser test; best effort off Debian.
+browser:
+	@if command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1; then :; \
+	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	    chromium chromium-driver >/dev/null; \
+	elif command -v apt-get >/dev/null 2>&1 && sudo -n true 2>/dev/null; then \
+	  sudo -n env DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	    --no-install-recommends chromium chromium-driver >/dev/null; \
+	else echo "note: no headless Chromium; the leaderboard.html browser test will be skipped"; fi
+
+test: $(STAMP) vulkan browser
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_recording.py
 
-# The committed leaderboard: every shipped controller on scenarios/suite, 2 processes.
+# The committed leaderboard: every entry, as published and tuned (the shipped gains, `make tune`),
+# on every suite scenario, 10 episodes each, 2 processes. The copy in docs/ links each cell to
+# its runs where this target leaves them (runs/leaderboard/runs/, not committed).
 leaderboard: $(STAMP)
-	$(BIN)/fjmj bench --jobs 2 --out runs/leaderboard --command-line "make leaderboard" \
+	$(BIN)/fjmj bench --gains --jobs 2 --out runs/leaderboard --command-line "make leaderboard" \
 	  --against docs/leaderboard/results.json
 	cp runs/leaderboard/leaderboard.md docs/leaderboard.md
+	sed 's|href="runs/|href="../runs/leaderboard/runs/|g' runs/leaderboard/leaderboard.html \
+	  > docs/leaderboard.html
 	rm -rf docs/leaderboard && cp -r runs/leaderboard/leaderboard docs/leaderboard
 	cp runs/leaderboard/results.csv runs/leaderboard/results.json docs/leaderboard/
 
-# The baselines' default gains, chosen on scenarios/tuning (never on the suite).
+# Every law tuned with the same budget, sampler and seed on scenarios/tuning (never the suite):
+# the gains files `fjmj bench --gains` reads, and docs/tuning.md.
+TUNED := paper,pd_gravity,singular_perturbation,feedback_linearization,feedback_linearization_ndo,dsc_model
 tune: $(STAMP)
-	$(BIN)/python scripts/tune_baselines.py --jobs 2
+	$(BIN)/fjmj tune $(TUNED) --budget 60 --sampler tpe --seed 0 --jobs 2 \
+	  --out src/fjmj/data/tuned --report docs/tuning.md --command-line "make tune"
 
 # Closed-loop speed vs a bare mj_step loop (single_run_ratio, recording_ratio, ...); --json too.
 bench-speed: $(STAMP)

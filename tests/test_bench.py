@@ -1,4 +1,5 @@
-"""fjmj bench: scenario × controller rows, independence from --jobs, leaderboard, bad input."""
+"""fjmj bench: episodes with common random numbers, rows independent of --jobs, resume, the
+leaderboard's tables and ranks, the single-run table, bad input."""
 
 import csv
 import json
@@ -8,29 +9,37 @@ from pathlib import Path
 import pytest
 
 from fjmj import bench, cli, metrics
+from fjmj.entries import Entry
 from fjmj.runner import Status
 
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT / "scenarios" / "suite"
 VOLATILE = ("wall_time", "real_time_factor")
+DRAWN = ("robot.stiffness[0]", "robot.stiffness[1]", "reference.amplitude")
+
+
+def _short(name: str, episodes: int | None = None) -> str:
+    """A suite scenario cut to 1.5 s (settle 0.5 s, the step at 0.6-1.0 s)."""
+    text = (SUITE / f"{name}.toml").read_text()
+    text = text.replace("duration = 20.0", "duration = 1.5").replace("settle = 5.0",
+                                                                      "settle = 0.5")
+    text = text.replace('"uniform(6.0, 10.0)"', '"uniform(0.6, 1.0)"')
+    if episodes is not None:
+        text = text.replace("count = 10", f"count = {episodes}")
+    return text
 
 
 @pytest.fixture(scope="module")
 def mini_suite(tmp_path_factory):
-    """Two suite scenarios cut to 1.5 s (settle 0.5 s), as their own suite folder."""
+    """Two suite scenarios cut to 1.5 s with 3 episodes each, as their own suite folder."""
     folder = tmp_path_factory.mktemp("suite")
     for name in ("paper_down", "step_disturbance"):
-        text = (SUITE / f"{name}.toml").read_text()
-        text = text.replace("duration = 20.0", "duration = 1.5").replace("settle = 5.0",
-                                                                          "settle = 0.5")
-        text = text.replace("time = 8.0", "time = 0.7")
-        (folder / f"{name}.toml").write_text(text)
+        (folder / f"{name}.toml").write_text(_short(name, 3))
     return folder
 
 
 def _stable(rows):
-    return [{k: v for k, v in bench.flat_row(r, {"fjmj": "", "mujoco": ""}).items()
-             if k not in VOLATILE} for r in rows]
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
 
 
 def _strip_wall(text: str) -> str:
@@ -38,54 +47,153 @@ def _strip_wall(text: str) -> str:
     return re.sub(r"\| [0-9.]+ s \|$", "|", text, flags=re.MULTILINE)
 
 
-def test_rows_do_not_depend_on_jobs_and_the_leaderboard_regenerates(mini_suite, tmp_path):
-    files = bench.suite_files(mini_suite)
-    chosen = bench.entries(["paper", "paper_no_ndo"])
-    one = bench.run_bench(files, chosen, jobs=1, out=tmp_path / "a")
-    two = bench.run_bench(files, chosen, jobs=2, out=tmp_path / "b")
-    assert [(r.scenario, r.controller) for r in one] == [
-        ("paper_down", "paper"), ("paper_down", "paper_no_ndo"),
-        ("step_disturbance", "paper"), ("step_disturbance", "paper_no_ndo")]
-    assert _stable(one) == _stable(two)  # bit for bit: floats compared with ==
-    a = bench.write_outputs(one, chosen, tmp_path / "a", suite="mini", command="test")
-    b = bench.write_outputs(two, chosen, tmp_path / "b", suite="mini", command="test")
+def _bench(suite, names, out, *, jobs=1, episodes=None, resume=False, on_row=None):
+    chosen = bench.entries(names)
+    plan = bench.plan(bench.suite_files(suite), chosen, episodes=episodes, out=out)
+    return bench.run_bench(plan, out=out, jobs=jobs, resume=resume, on_row=on_row)
+
+
+def test_episodes_share_their_draws_across_entries_and_rows_do_not_depend_on_jobs(
+        mini_suite, tmp_path):
+    one = _bench(mini_suite, ["paper", "pd_gravity"], tmp_path / "a")
+    two = _bench(mini_suite, ["paper", "pd_gravity"], tmp_path / "b", jobs=2)
+    assert not one.interrupted and len(one.rows) == 2 * 3 * 2
+    assert _stable(one.rows) == _stable(two.rows)  # bit for bit: floats compared with ==
+    rows = [r for r in one.rows if r["scenario"] == "paper_down"]
+    assert [(r["episode"], r["controller"]) for r in rows] == [
+        (e, c) for e in range(3) for c in ("paper", "pd_gravity")]
+    by_episode = {}
+    for r in rows:  # common random numbers: the same draws and seed for every entry
+        by_episode.setdefault(r["episode"], set()).add(
+            tuple(r[k] for k in (*DRAWN, "run.seed")))
+    assert all(len(v) == 1 for v in by_episode.values())
+    draws = [next(iter(v)) for v in by_episode.values()]
+    assert len(set(draws)) == 3  # and every episode its own
+    for stiffness in (d[0] for d in draws):  # scale(0.9, 1.1) of K = 100 N·m/rad
+        assert 90.0 <= stiffness <= 110.0
+    a = bench.write_outputs(one, tmp_path / "a", suite="mini", command="test")
+    b = bench.write_outputs(two, tmp_path / "b", suite="mini", command="test")
     text_a, text_b = a["leaderboard"].read_text(), b["leaderboard"].read_text()
     assert _strip_wall(text_a) == _strip_wall(text_b)
-    assert metrics.RANKING_RULE in text_a and "## Overall" in text_a
-    for name in ("heatmap.png", "paper_down_tracking.png"):
+    html_a = re.sub(r"\d+\.\d+ s<", "", a["html"].read_text())
+    html_b = re.sub(r"\d+\.\d+ s<", "", b["html"].read_text())
+    assert re.sub(r'data-sort="[^"]*"', "", html_a) == re.sub(r'data-sort="[^"]*"', "", html_b)
+    assert metrics.SCORE_RULE in text_a and "## Overall" in text_a
+    for name in ("heatmap.png", "profile.png", "paper_down.png", "step_disturbance.png"):
         assert (tmp_path / "a" / "leaderboard" / name).stat().st_size > 5000
     with open(a["csv"]) as fh:
         table = list(csv.DictReader(fh))
-    assert len(table) == 4 and {"rms_z1_after_settle", "min_margin_x4", "fjmj_version",
-                                "mujoco_version", "scenario", "controller"} <= set(table[0])
-    data = json.loads(a["json"].read_text())
-    assert data[0]["status"] == "completed"
-    assert (tmp_path / "a" / "runs" / "paper_down" / "paper" / "summary.json").exists()
+    assert len(table) == 12 and {"scenario", "episode", "controller", "run.seed", *DRAWN,
+                                 "rms_z1_after_settle", "mujoco_version"} <= set(table[0])
+    assert json.loads(a["json"].read_text())[0]["status"] == Status.COMPLETED
+    assert (tmp_path / "a" / "runs" / "paper_down" / "paper" / "episode-000" /
+            "summary.json").exists()
+    assert (tmp_path / "a" / "runs" / "paper_down" / "paper" / "episode-000" /
+            "trace.npz").exists()
 
 
-def test_ranking_rule_orders_status_then_stop_time_then_error():
-    def m(status, duration, rms):
-        return metrics.Metrics(status=status, duration=duration, settle=5.0,
-                               max_abs_z1_after_settle=rms, rms_z1_after_settle=rms,
-                               rms_z1_all=rms, rms_tip_error=None, max_tip_error=None,
-                               min_margin=(None,) * 4, first_violation_time=None,
-                               observer_error_final=None, observer_rms_last=None,
-                               max_abs_u=None, integral_u2=0.0, wall_time=1.0,
-                               real_time_factor=1.0)
-    runs = [m(Status.DIVERGED, 9.0, None), m(Status.COMPLETED, 20.0, 0.3),
-            m(Status.CONSTRAINT_VIOLATED, 3.0, None), m(Status.COMPLETED, 20.0, 0.01),
-            m(Status.CONSTRAINT_VIOLATED, 12.0, 0.5), m(Status.COMPLETED, 20.0, None)]
-    order = sorted(range(len(runs)), key=lambda i: metrics.rank_key(runs[i]))
-    assert order == [3, 1, 5, 4, 2, 0]
+def test_an_interrupted_bench_ranks_nothing_and_resumes_to_the_same_rows(mini_suite,
+                                                                        tmp_path):
+    whole = _bench(mini_suite, ["paper"], tmp_path / "whole")
+    seen = []
+
+    def stop_after_two(row):
+        seen.append(row)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    cut = _bench(mini_suite, ["paper"], tmp_path / "cut", on_row=stop_after_two)
+    assert cut.interrupted and len(cut.rows) == 2
+    with pytest.raises(ValueError, match="an incomplete bench is not ranked"):
+        bench.write_outputs(cut, tmp_path / "cut", suite="mini", command="test")
+    resumed = _bench(mini_suite, ["paper"], tmp_path / "cut", resume=True)
+    assert not resumed.interrupted
+    assert _stable(resumed.rows) == _stable(whole.rows)
+    other = _bench(mini_suite, ["pd_gravity"], tmp_path / "other")
+    assert other.rows
+    with pytest.raises(bench.UserError, match="belongs to another bench"):
+        _bench(mini_suite, ["paper"], tmp_path / "other", resume=True)
 
 
-def test_empty_suite_and_unknown_controller_exit_2(tmp_path, capsys):
+def test_one_episode_runs_each_scenario_as_written(mini_suite, tmp_path):
+    result = _bench(mini_suite, ["paper", "paper_no_ndo", "pd_gravity"], tmp_path / "o",
+                    episodes=1)
+    assert {r["run.seed"] for r in result.rows} == {0}  # the file's seed, no draws
+    assert not any(k in result.rows[0] for k in DRAWN)
+    board_md = bench.write_outputs(result, tmp_path / "o", suite="mini",
+                                   command="test")["leaderboard"].read_text()
+    assert "(no test: one run cannot say whether two entries differ)" in board_md
+    assert "2 scenarios × 3 entries × 1 episode = 6 runs" in board_md
+
+
+def test_identical_entries_tie_and_a_clearly_better_one_ranks_first(tmp_path):
+    """paper and an identical copy of it tie (equal bits in every episode); dsc_model, whose
+    RMS |z1| on the paper's scenario is an order of magnitude smaller in every one of 10
+    episodes, ranks first alone (exact Wilcoxon p = 2/1024 for 10/10, Holm over 2
+    neighbour pairs: 0.0039 < 0.05)."""
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    (folder / "paper_down.toml").write_text(_short("paper_down", 10))
+    chosen = [*bench.entries(["paper", "dsc_model"]),
+              Entry("paper_copy", {"kind": "paper"}, summary="the same table again")]
+    plan = bench.plan(bench.suite_files(folder), chosen, out=tmp_path / "out")
+    result = bench.run_bench(plan, out=tmp_path / "out", jobs=2)
+    from fjmj import leaderboard
+
+    board = leaderboard.build(plan, result.rows, out=tmp_path / "out", suite="t",
+                              command="test")
+    cells = {c.entry: c for c in board.scenarios[0].cells}
+    assert (cells["dsc_model"].rank, cells["dsc_model"].tied) == (1, False)
+    assert (cells["paper"].rank, cells["paper"].tied) == (2, True)
+    assert (cells["paper_copy"].rank, cells["paper_copy"].tied) == (2, True)
+    assert cells["dsc_model"].p_next == pytest.approx(2 * 2 / 1024, rel=1e-12)
+    assert cells["dsc_model"].completion.estimate == 1.0
+    assert board.overall[0].entry == "dsc_model"
+    assert board.overall[0].best_alone == 1 and board.overall[1].best_tied == 0
+
+
+def test_scores_order_status_then_stop_time_then_error():
+    outcomes = [(Status.DIVERGED, 9.0, None), (Status.COMPLETED, 20.0, 0.3),
+                (Status.CONSTRAINT_VIOLATED, 3.0, None), (Status.COMPLETED, 20.0, 0.01),
+                (Status.CONSTRAINT_VIOLATED, 12.0, 0.5), (Status.COMPLETED, 20.0, None),
+                ("error", 0.0, None)]
+    s = metrics.scores(outcomes, duration=20.0, bound=5.0)
+    assert sorted(range(len(s)), key=s.__getitem__) == [3, 1, 5, 4, 2, 0, 6]
+    assert s[3] == 0.01 and s[5] == 5.0  # a completion scores its RMS; a missing one M/2
+    # M = 2 × 5 rad: violated at 12 s of 20 s scores 10·(2 + 0.4)
+    assert s[4] == pytest.approx(24.0, rel=1e-15)
+
+
+def test_bad_bench_input_is_one_line_and_exit_2(tmp_path, capsys, mini_suite):
     assert cli.main(["bench", "--suite", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no scenario files (*.toml)" in err
-    assert cli.main(["bench", "--controllers", "paper,nope", "--quiet",
-                     "--out", str(tmp_path / "o")]) == 2
+    cases = [
+        (["--controllers", "paper,nope"], "unknown controller 'nope'"),
+        (["--suite", str(tmp_path / "missing")], "not a folder"),
+        (["--suite", str(mini_suite), "--episodes", "0"], "--episodes: expected a whole number"),
+        (["--suite", str(mini_suite), "--jobs", "0"], "--jobs: expected a whole number >= 1"),
+        (["--gains", str(tmp_path / "none")], "--gains"),
+    ]
+    for args, message in cases:
+        assert cli.main(["bench", *args, "--quiet", "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, err
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "x.toml").write_text(_short("paper_down", 2).replace(
+        '"reference.amplitude"', '"reference.amplitud"'))
+    assert cli.main(["bench", "--suite", str(bad), "--quiet", "--out",
+                     str(tmp_path / "o2")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "unknown controller 'nope'" in err
-    assert cli.main(["bench", "--suite", str(tmp_path / "missing"), "--quiet"]) == 2
-    assert "not a folder" in capsys.readouterr().err
+    assert err.count("\n") == 1 and "reference.amplitud" in err
+
+
+def test_gains_files_become_tuned_entries(tmp_path):
+    (tmp_path / "pd_gravity.toml").write_text(
+        '[tuning]\nentry = "pd_gravity"\nbudget = 60\n\n[controller]\nkind = "pd_gravity"\n'
+        "kp_ratio = 0.5\n")
+    (entry,) = bench.tuned_entries(tmp_path)
+    assert (entry.name, entry.group, entry.table) == (
+        "pd_gravity_tuned", "tuned, budget 60", {"kind": "pd_gravity", "kp_ratio": 0.5})
+    assert [e.name for e in bench.entries(None, tuned=[entry])][-1] == "pd_gravity_tuned"

@@ -2,6 +2,7 @@
 shipped scenarios by name, numba's cache on a second run, and a wheel used outside the
 repository."""
 
+import dataclasses
 import json
 import os
 import re
@@ -150,16 +151,16 @@ def test_run_records_versions_and_warns_about_an_earlier_run_of_another_mujoco(t
 
 
 def test_bench_and_sweep_rows_carry_the_versions():
+    """bench and sweep rows are made by the same `make_row` (bench's have a scenario)."""
     from fjmj.sweep.executors import make_row
     from fjmj.sweep.spec import RunJob
 
-    row = bench.RunRow(scenario="s", controller="c", metrics={"status": "completed"},
-                       message="", engine="compiled", t=None, z1_norm=None)
-    flat = bench.flat_rows([row])[0]
     job = RunJob(index=0, variant=0, controller="c", values={}, run_seed=0, text="",
                  file="f", overrides=(), table=None, plugin=None)
+    benched = make_row(dataclasses.replace(job, scenario="s"), status="completed", message="")
     swept = make_row(job, status="completed", message="")
-    for got in (flat, swept):
+    assert (benched["scenario"], benched["episode"]) == ("s", 0) and "scenario" not in swept
+    for got in (benched, swept):
         assert {k: v for k, v in got.items() if k.endswith("_version")} == {
             "fjmj_version": deps.versions()["fjmj"], "mujoco_version": deps.installed("mujoco"),
             "numpy_version": deps.installed("numpy"), "numba_version": deps.installed("numba"),
@@ -276,7 +277,7 @@ def test_the_wheel_works_outside_the_repository(tmp_path):
     run(fjmj, "run", "paper_2link", "--out", "r", "--quiet", "--set", "run.duration=2")
     assert sorted(p.name for p in (away / "r").iterdir()) == \
         ["figures", "run.mcap", "run.rrd", "summary.json"]
-    run(fjmj, "bench", "--controllers", "pd_gravity", "--out", "b", "--quiet")
+    run(fjmj, "bench", "--controllers", "pd_gravity", "--out", "b", "--quiet", "--episodes", "1")
     rows = json.loads((away / "b" / "results.json").read_text())
     assert sorted(r["scenario"] for r in rows) == sorted(p.stem for p in data.SUITE.glob("*.toml"))
     assert "Suite: `scenarios/suite`" in (away / "b" / "leaderboard.md").read_text()

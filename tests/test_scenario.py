@@ -32,7 +32,8 @@ def test_paper_scenario_is_section_4():
     ("override", "message"),
     [
         ("controller.bogus=1", "controller.bogus: expected one of the keys of controller 'paper': "
-         "H, k, l, lambda, observer, omega, r (unknown key)"),
+         "H, k, k_scale, l, l_scale, lambda, observer, omega, omega_scale, r, r_scale (unknown "
+         "key)"),
         ("plant.timestep='fast'", "plant.timestep: expected a number, got str 'fast'"),
         ("plant.timestep=-0.001", "plant.timestep: expected a number > 0, got -0.001"),
         ("run.duration=nan", "run.duration: expected a finite number, got nan"),

@@ -102,12 +102,14 @@ def test_bench_and_sweep_outputs_are_strict_json(tmp_path, capsys):
     (suite / "violated.toml").write_text(text + f"x0 = {X0['constraint_violated']}\n")
     bench_out = tmp_path / "bench"
     assert cli.main(["bench", "--suite", str(suite), "--controllers", "paper", "--out",
-                     str(bench_out), "--quiet"]) == 0
+                     str(bench_out), "--quiet", "--episodes", "1"]) == 0
     docs = _parse_all(bench_out)
-    assert sorted(docs) == [bench_out / "results.json",
-                            bench_out / "runs" / "violated" / "paper" / "summary.json"]
+    assert sorted(docs) == [bench_out / "results.json", bench_out / "results.jsonl",
+                            bench_out / "runs" / "violated" / "paper" / "episode-000" /
+                            "summary.json"]
     (row,) = docs[bench_out / "results.json"][0]
     assert row["status"] == "constraint_violated" and row["rms_z1_after_settle"] is None
+    assert docs[bench_out / "results.jsonl"][0]["status"] == "constraint_violated"
 
     sweep_out = tmp_path / "sweep"
     assert cli.main(["sweep", str(SCEN), "--set", "run.duration=0.05", "--set",

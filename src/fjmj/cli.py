@@ -10,8 +10,12 @@ import signal
 import sys
 from pathlib import Path
 
-from fjmj.errors import UserError
-from fjmj.interrupts import Interrupted
+from fjmj import portable
+
+portable.pin_dispatch()  # before numpy is imported (fjmj.portable)
+
+from fjmj.errors import UserError  # noqa: E402
+from fjmj.interrupts import Interrupted  # noqa: E402
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -253,41 +257,93 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """Run the suite × controllers and write the leaderboard."""
-    from tqdm import tqdm
+    """Run the suite × entries × episodes and write the leaderboard."""
+    import shlex
 
-    from fjmj import bench
+    from fjmj import bench, data
 
-    if args.jobs < 1:
-        raise UserError(f"--jobs: expected a whole number >= 1, got {args.jobs}")
     files = bench.suite_files(args.suite)  # the shipped suite when None
+    gains = None if args.gains is None else (data.TUNED if args.gains == "" else args.gains)
+    tuned = bench.tuned_entries(gains) if gains is not None else []
     names = [c.strip() for c in args.controllers.split(",") if c.strip()] \
         if args.controllers is not None else None
-    chosen = bench.entries(names, args.controller)
-    for f in files:  # every scenario must load before anything runs
-        _load(str(f), [], None)
+    chosen = bench.entries(names, args.controller, tuned)
     out = Path(args.out)
-    total = len(files) * len(chosen)
-    bar = tqdm(total=total, unit="run", disable=args.quiet)
-
-    def progress(row) -> None:
-        bar.update(1)
-        bar.set_postfix_str(f"{row.scenario} × {row.controller}: {row.metrics['status']}")
-
-    try:
-        rows = bench.run_bench(files, chosen, jobs=args.jobs, out=out, record=args.record,
-                               progress=progress)
-    finally:
-        bar.close()
-    suite = bench.suite_label(args.suite)
-    earlier = Path(args.against) if args.against else out / "results.json"
-    notes = bench.compare_with(earlier, bench.flat_rows(rows)) if earlier.is_file() else []
-    paths = bench.write_outputs(rows, chosen, out, suite=suite,
+    planned = bench.plan(files, chosen, episodes=args.episodes, seed=args.seed, out=out,
+                         record=args.record)
+    result = bench.run_bench(planned, out=out, jobs=args.jobs, executor=args.executor,
+                             address=args.address, resume=args.resume, quiet=args.quiet)
+    if result.interrupted:
+        again = shlex.join(["fjmj", *args.argv] + ([] if args.resume else ["--resume"]))
+        print(f"fjmj bench: interrupted after {len(result.rows)} of {len(planned.jobs)} runs "
+              f"(kept in {out / 'results.jsonl'}); nothing was ranked; `{again}` runs the "
+              "rest", file=sys.stderr)
+        return 130
+    earlier = Path(args.against) if args.against else None
+    notes = bench.compare_with(earlier, result.rows) if earlier and earlier.is_file() else []
+    paths = bench.write_outputs(result, out, suite=bench.suite_label(args.suite),
                                 command=args.command_line or "fjmj bench")
-    print(f"{len(rows)} runs; wrote {paths['leaderboard']}, {paths['csv']}, {paths['json']} "
-          f"and {out / 'leaderboard'}/*.png")
+    print(f"{len(result.rows)} runs; wrote {paths['leaderboard']}, {paths['html'].name}, "
+          f"{paths['csv'].name}, {paths['parquet'].name}, {paths['json'].name} and "
+          f"{out / 'leaderboard'}/*.png")
     for note in notes:
         _warn("bench", note)
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Tune entries with one budget, sampler and seed; write their gains files and the
+    report."""
+    import shlex
+
+    from fjmj import bench, data, tune
+    from fjmj.entries import slug
+    from fjmj.summary import write_text
+
+    items = [e.strip() for e in args.entries.split(",") if e.strip()]
+    if not items:
+        raise UserError("ENTRIES: expected entry names or plug-in paths, e.g. paper,pd_gravity")
+    chosen = bench.entries([e for e in items if ":" not in e], [e for e in items if ":" in e])
+    folder = Path(args.tuning_set) if args.tuning_set else data.TUNING
+    if not folder.is_dir():
+        raise UserError(f"--tuning-set {folder}: not a folder")
+    files = sorted(folder.rglob("*.toml"))
+    if not files:
+        raise UserError(f"--tuning-set {folder}: no scenario files (*.toml) in it")
+    for entry in chosen:  # every space, before anything runs
+        tune.space_of(entry)
+    out = Path(args.out)
+    results = []
+    command = args.command_line or shlex.join(["fjmj", *args.argv])
+    label = "scenarios/tuning" if args.tuning_set is None else str(args.tuning_set)
+    report = Path(args.report) if args.report else out / "tuning.md"
+    csv_dir = report.parent / report.stem
+    for folder in (out, csv_dir):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"{folder}: cannot create: {exc.strerror}") from None
+    for entry in chosen:
+        def progress(number: int, objective: float, name=entry.name) -> None:
+            if not args.quiet:
+                print(f"{name}: trial {number}: objective {objective:.4g}", file=sys.stderr,
+                      flush=True)
+
+        result = tune.tune(entry, files, budget=args.budget, sampler=args.sampler,
+                           seed=args.seed, jobs=args.jobs, episodes=args.episodes,
+                           storage=args.storage, progress=progress)
+        results.append(result)
+        name = slug(entry.name)
+        write_text(out / f"{name}.toml",
+                   tune.gains_text(result, command=command, tuning_set=label))
+        write_text(csv_dir / f"{name}.csv", tune.trials_csv(result))
+        number, _, ev = result.best_trial
+        print(f"{entry.name}: best trial {number} of {len(result.trials)}: objective "
+              f"{ev.objective:.4g} (as published {result.trials[0][2].objective:.4g}); wrote "
+              f"{out / (name + '.toml')}", flush=True)
+    write_text(report, tune.report(results, command=command, tuning_set=label, files=files,
+                                   csv_dir=csv_dir.name))
+    print(f"wrote {report} and {csv_dir}/*.csv")
     return 0
 
 
@@ -436,25 +492,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("bench", help="run a scenario suite × controllers, write a leaderboard")
+    p = sub.add_parser("bench", help="run the suite × entries × episodes, write a leaderboard")
     p.add_argument("--suite", default=None,
                    help="folder of scenario files (default: the shipped suite)")
     p.add_argument("--controllers", default=None, metavar="A,B,...",
                    help="comma-separated entries or controller kinds (default: every shipped "
-                        "controller and the paper law's ablations)")
+                        "controller, the paper law's ablations and every --gains entry)")
     p.add_argument("--controller", action="append", default=[], metavar="MODULE:FACTORY",
                    help="add a controller from outside fjmj (repeatable)")
+    p.add_argument("--gains", nargs="?", const="", default=None, metavar="DIR",
+                   help="add a tuned entry per gains file in DIR (what fjmj tune writes; "
+                        "without DIR: the shipped tuned gains)")
+    p.add_argument("--episodes", type=int, default=None, metavar="N",
+                   help="episodes per scenario (default: each scenario's [episodes] count; "
+                        "1: each scenario once as written)")
+    p.add_argument("--seed", type=int, default=0, help="root seed of the episodes' draws")
     p.add_argument("--jobs", type=int, default=1, help="processes (the results do not depend "
                                                        "on it)")
+    p.add_argument("--executor", default="local", choices=["local", "ray"],
+                   help="where runs execute (as fjmj sweep)")
+    p.add_argument("--address", default=None, help="a Ray cluster to join (--executor ray)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the runs of OUT/results.jsonl and run only the missing ones")
     p.add_argument("--out", default="runs/bench", help="output folder")
     p.add_argument("--record", action="store_true", help="write MCAP and Rerun files per run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--against", default=None, metavar="RESULTS.json",
-                   help="earlier results to compare with (default: OUT/results.json if there): "
-                        "warns when they came from another MuJoCo and counts the rows that "
-                        "differ")
+                   help="earlier results to compare with: warns when they came from another "
+                        "MuJoCo and counts the rows that differ")
     p.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_bench)
+
+    from fjmj import tune
+
+    p = sub.add_parser("tune", help="tune entries' gains on the tuning set, one budget for all")
+    p.add_argument("entries", metavar="ENTRY[,ENTRY...]",
+                   help="entries (e.g. paper,pd_gravity) or plug-in paths (module:factory)")
+    p.add_argument("--budget", type=int, required=True, help="evaluations per entry")
+    p.add_argument("--sampler", default="tpe", choices=tune.SAMPLERS,
+                   help="Optuna's sampler (grid: floor(N^(1/d)) points per dimension)")
+    p.add_argument("--seed", type=int, default=0, help="the sampler's and the episodes' seed")
+    p.add_argument("--jobs", type=int, default=1, help="processes for each trial's episodes")
+    p.add_argument("--storage", default=None, metavar="URL",
+                   help="an Optuna storage, e.g. sqlite:///tune.db: resumes a study")
+    p.add_argument("--tuning-set", default=None, metavar="DIR",
+                   help="folder of tuning scenarios (default: the shipped scenarios/tuning)")
+    p.add_argument("--episodes", type=int, default=None, metavar="N",
+                   help="episodes per tuning scenario (default: each one's [episodes] count)")
+    p.add_argument("--out", default="runs/tune", help="folder for the gains files")
+    p.add_argument("--report", default=None, metavar="FILE.md",
+                   help="the report (default OUT/tuning.md); every trial goes to a CSV in the "
+                        "folder named after it")
+    p.add_argument("--quiet", action="store_true", help="no per-trial progress")
+    p.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
+    p.set_defaults(func=cmd_tune)
 
     from fjmj import sweep
 
@@ -506,6 +597,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # as given, for the reports
     try:
         deps.check(extras=("ray",) if getattr(args, "executor", None) == "ray" else ())
         return int(args.func(args))

@@ -18,6 +18,8 @@ OBSERVER_WINDOW = 5.0  # s, the final window for the observer RMS error
 TRACKING_THRESHOLD = 0.05  # rad
 #: Claim 3 holds when |d - d̂| at the end is at most this (5 % of the paper's d(∞) = 1 N·m).
 OBSERVER_THRESHOLD = 0.05  # N·m
+#: The states of `Metrics.min_margin`, in order (the columns min_margin_z1 … of the tables).
+MARGIN_NAMES = ("z1", "x2", "x3", "x4")
 #: The leaderboard's ranking: status first in this order, then a later stop, then RMS |z1|.
 STATUS_RANK = (Status.COMPLETED, Status.CONSTRAINT_VIOLATED, Status.DIVERGED, Status.INTERRUPTED)
 RANKING_RULE = ("status first (completed, then constraint_violated, then diverged); among runs "
@@ -242,6 +244,50 @@ def rank_key(metrics: Metrics) -> tuple:
     rms = metrics.rms_z1_after_settle
     return (STATUS_RANK.index(status), -metrics.duration if stopped_early else 0.0,
             rms is None, math.inf if rms is None else rms)
+
+
+#: How `scores` turns the ranking key into one number per episode (quoted by the leaderboard).
+SCORE_RULE = (
+    "each episode's ranking key as one number (lower is better): a completed episode scores "
+    "its RMS |z1| after settling (a missing value scores M/2); an episode that stopped early "
+    "scores M·(2r + 1 − t/T), where r = 1 for constraint_violated, 2 for diverged and 3 for "
+    "any other ending, t is when it stopped and T the scenario's duration; M is twice the "
+    "scenario's largest bound on |z1|, which a completed episode never exceeds. So any failure "
+    "scores above any completion, a later stop less than an earlier one with the same "
+    "status, the gap between a failure and a completion exceeds every gap between two "
+    "completions, and an episode's score does not depend on the other entries")
+
+
+def z1_bound(constraints, duration: float) -> float:
+    """rad, the largest bound on |z1| over [0, duration] (sampled at 201 instants), which
+    every completed run's RMS |z1| stays below."""
+    top = 0.0
+    for t in np.linspace(0.0, duration, 201):
+        b = constraints.evaluate(float(t))
+        top = max(top, float(np.max(b.lower[0])), float(np.max(b.upper[0])))
+    return top
+
+
+def scores(outcomes: list[tuple[str, float, float | None]], *, duration: float,
+           bound: float) -> list[float]:
+    """`SCORE_RULE` for episodes of one scenario.
+
+    Args:
+        outcomes: (status, duration run s, RMS |z1| after settling or None) per episode.
+        duration: s, the scenario's full duration T.
+        bound: rad, its largest bound on |z1| (`z1_bound`).
+    """
+    scale = 2.0 * bound if bound > 0 and math.isfinite(bound) else 1.0
+    out = []
+    for status, ran, rms in outcomes:
+        if status == Status.COMPLETED:
+            out.append(scale / 2 if rms is None or not math.isfinite(rms) else rms)
+            continue
+        rank = STATUS_RANK.index(Status(status)) if status in (Status.CONSTRAINT_VIOLATED,
+                                                               Status.DIVERGED) else 3
+        lost = 1.0 - min(max(ran / duration, 0.0), 1.0) if duration > 0 else 1.0
+        out.append(scale * (2 * rank + lost))
+    return out
 
 
 def fmt(value: float | None, spec: str = ".3g") -> str:

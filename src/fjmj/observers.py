@@ -14,13 +14,14 @@ advanced by the exact solution z⁺ = e^{-cΔt} z + (1 - e^{-cΔt}) r / c.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from fjmj import dynamics as dyn
 from fjmj.compiled import kernel
 from fjmj.dynamics import matvec_k
+from fjmj.search import Search
 
 OBSERVER_KINDS = ("paper", "exact", "none")
 
@@ -30,7 +31,8 @@ class ObserverParams:
     """Which observer, and its gain."""
 
     kind: str = "paper"  # "paper" (eq. (5) as printed, gain fixed at 1), "exact" or "none"
-    gain: float = 1.0  # 1/s, c; must be 1 for "paper"
+    gain: float = field(default=1.0, metadata={"search": Search(1.0, 300.0)})
+    # 1/s, c; must be 1 for "paper" (`fjmj tune` searches it for "exact" only)
 
     def __post_init__(self) -> None:
         if self.kind not in OBSERVER_KINDS:

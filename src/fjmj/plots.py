@@ -1,5 +1,5 @@
 """Matplotlib figures: a run's (the paper's Figs. 2-7, generic panels for any controller) and
-the benchmark's comparisons (tracking error of every controller, status × error heat map)."""
+the leaderboard's (each scenario's episodes, the performance profile, the heat map)."""
 
 from __future__ import annotations
 
@@ -267,55 +267,111 @@ def _fork_drawing(figs: dict, order: list[str], out: Path, workers: int | None,
     return child
 
 
-def plot_comparison(series: dict[str, tuple[np.ndarray, np.ndarray, str]], path: str | Path, *,
-                    title: str) -> Path:
-    """‖z1‖ against time for every controller of one scenario, on a log scale.
+def plot_episodes(traces: dict, rows: dict[str, list[dict]], path: str | Path, *,
+                  title: str) -> Path:
+    """One scenario of the leaderboard: ‖z1‖(t) of every entry's episode 0 (left, log scale)
+    and each entry's RMS |z1| after settling in every episode (right, log scale; an episode
+    that did not complete is a red cross at the top).
 
     Args:
-        series: controller name -> (t (T,) s, ‖z1‖ over the joints (T,) rad, run status).
+        traces: entry -> (t (T,) s, ‖z1‖ (T,) rad) of its episode 0, or None.
+        rows: entry -> its episode rows (status, rms_z1_after_settle).
         path: the PNG to write.
         title: figure title.
     """
-    fig, ax = plt.subplots(figsize=(9, 3.6))
+    names = list(rows)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 3.8),
+                                      gridspec_kw={"width_ratios": [3, 2]})
     positive = []
-    for name, (t, z1, status) in series.items():
-        label = name if status == Status.COMPLETED else f"{name} ({status})"
-        ax.semilogy(t, np.maximum(z1, 1e-12), lw=1.1, label=label)
+    for name in names:
+        trace = traces.get(name)
+        if trace is None:
+            continue
+        t, z1 = trace
+        left.semilogy(t, np.maximum(z1, 1e-12), lw=1.0, label=name)
         positive.append(z1[np.isfinite(z1) & (z1 > 0)])
     values = np.concatenate(positive) if positive else np.zeros(0)
     if values.size:  # the start (z1 = 0 at t = 0) must not stretch the axis
-        ax.set_ylim(bottom=max(0.5 * np.percentile(values, 1), 1e-12))
-    ax.set_ylabel("‖z1‖ [rad]")
-    _finish(fig, ax, title)
+        left.set_ylim(bottom=max(0.5 * np.percentile(values, 1), 1e-12))
+    left.set_ylabel("‖z1‖ [rad]")
+    left.set_xlabel("t [s]")
+    left.grid(alpha=0.3)
+    if positive:
+        left.legend(fontsize=6, loc="upper right")
+    done = [r.get("rms_z1_after_settle") for e in names for r in rows[e]
+            if r["status"] == Status.COMPLETED and r.get("rms_z1_after_settle")]
+    top = 2 * max(done) if done else 1.0
+    for i, name in enumerate(names):
+        ok = [r["rms_z1_after_settle"] for r in rows[name] if r["status"] == Status.COMPLETED
+              and r.get("rms_z1_after_settle")]
+        bad = sum(1 for r in rows[name] if r["status"] != Status.COMPLETED)
+        jitter = np.linspace(-0.2, 0.2, len(ok)) if len(ok) > 1 else np.zeros(len(ok))
+        right.scatter(np.full(len(ok), i) + jitter, ok, s=10, color="tab:blue")
+        if bad:
+            right.scatter(np.full(bad, i) + np.linspace(-0.2, 0.2, bad) * (bad > 1),
+                          np.full(bad, top), marker="x", s=18, color="red")
+    right.set_yscale("log")
+    right.set_xticks(range(len(names)), names, rotation=40, ha="right", fontsize=7)
+    right.set_ylabel("RMS |z1| per episode [rad]")
+    right.grid(alpha=0.3, axis="y")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return Path(path)
 
 
-def plot_heatmap(rms: np.ndarray, status: list[list[str]], scenarios: list[str],
-                 controllers: list[str], path: str | Path) -> Path:
-    """log10 RMS |z1| after settling, scenario × controller; cells that did not complete are
-    hatched and labelled with their status."""
-    fig, ax = plt.subplots(figsize=(1.3 * len(controllers) + 3, 0.45 * len(scenarios) + 2))
-    data = np.log10(np.where(np.isfinite(rms) & (rms > 0), rms, np.nan))
-    im = ax.imshow(data, cmap="viridis", aspect="auto")
-    short = {Status.CONSTRAINT_VIOLATED: "viol", Status.DIVERGED: "div",
-             Status.INTERRUPTED: "int"}
-    for r in range(len(scenarios)):
-        for c in range(len(controllers)):
-            st = status[r][c]
-            text = "n/a" if not np.isfinite(rms[r, c]) else f"{rms[r, c]:.1e}"
-            if st != Status.COMPLETED:
-                label = short.get(st, st)
-                text = f"{label}\n{text}" if np.isfinite(rms[r, c]) else label
+def plot_profile(taus: np.ndarray, rho: dict[str, np.ndarray], path: str | Path) -> Path:
+    """Dolan–Moré performance profiles: ρ(τ), the fraction of scenarios where an entry's
+    median RMS |z1| is within τ times the best entry's (a failure is ∞), against τ on a log
+    axis."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    if taus.size:
+        end = max(2.0 * float(taus[-1]), 2.0)
+        for name, values in rho.items():
+            ax.step(np.append(taus, end), np.append(values, values[-1] if values.size else 0),
+                    where="post", lw=1.2, label=name)
+        ax.set_xscale("log", base=2)
+        ax.set_xlim(1.0, end)
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel("τ (median RMS |z1| relative to the best entry of the scenario)")
+    ax.set_ylabel("ρ(τ): fraction of scenarios")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title("performance profile (failures = ∞)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_heatmap_cells(tables, entries: list[str], path: str | Path) -> Path:
+    """log10 of the median RMS |z1| of each scenario × entry over its completed episodes,
+    labelled with the median and the completion count; cells with a failed episode are
+    hatched (`tables`: the leaderboard's `ScenarioTable`s)."""
+    fig, ax = plt.subplots(figsize=(1.1 * len(entries) + 3, 0.45 * len(tables) + 2))
+    rms = np.full((len(tables), len(entries)), np.nan)
+    labels = [["" for _ in entries] for _ in tables]
+    for r, table in enumerate(tables):
+        for cell in table.cells:
+            c = entries.index(cell.entry)
+            est = cell.rms_z1.estimate
+            if est is not None and est > 0:
+                rms[r, c] = est
+            value = "n/a" if est is None else f"{est:.1e}"
+            labels[r][c] = f"{value}\n{cell.completed}/{cell.episodes}"
+            if cell.completed < cell.episodes:
                 ax.add_patch(plt.Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, hatch="//",
                                            edgecolor="red", lw=0))
-            ax.text(c, r, text, ha="center", va="center", fontsize=6,
+    im = ax.imshow(np.log10(rms), cmap="viridis", aspect="auto")
+    for r in range(len(tables)):
+        for c in range(len(entries)):
+            ax.text(c, r, labels[r][c], ha="center", va="center", fontsize=5.5,
                     color="white" if np.isfinite(rms[r, c]) else "black")
-    ax.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right", fontsize=8)
-    ax.set_yticks(range(len(scenarios)), scenarios, fontsize=8)
-    fig.colorbar(im, ax=ax, label="log10 RMS |z1| after settling [rad]")
-    ax.set_title("status × RMS tracking error (hatched: did not complete)")
+    ax.set_xticks(range(len(entries)), entries, rotation=35, ha="right", fontsize=7)
+    ax.set_yticks(range(len(tables)), [t.name for t in tables], fontsize=8)
+    fig.colorbar(im, ax=ax, label="log10 median RMS |z1| after settling [rad]")
+    ax.set_title("median RMS |z1| (completed episodes) and completion; hatched: a failure")
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,6 +76,29 @@ class MetricsConfig:
         return 0.25 * duration if self.settle is None else self.settle
 
 
+@dataclass(frozen=True)
+class EpisodesConfig:
+    """How a scenario's episodes vary (``[episodes]``): what `fjmj bench` runs per entry.
+
+    Episode i of a scenario gets the same draws for every entry (common random numbers):
+    `fjmj.bench` draws them like ``fjmj sweep --sample`` with ``--runs count`` (one
+    `numpy.random.SeedSequence` child per episode), and every episode has its own run.seed
+    (noise, model error). A single ``fjmj run`` ignores the table.
+
+    Attributes:
+        count: episodes per entry (``fjmj bench --episodes N`` overrides it).
+        samples: (key path, distribution) pairs in the file's order: the ``--set`` key and its
+            ``uniform(lo,hi)``, ``normal(mu,sigma)`` or ``scale(lo,hi)`` text.
+    """
+
+    count: int = 10
+    samples: tuple[tuple[str, str], ...] = ()
+
+    def varies(self) -> str:
+        """What changes from one episode to the next, on one line."""
+        return "; ".join(["run.seed", *(f"{key} ~ {text}" for key, text in self.samples)])
+
+
 #: What `fjmj run` can write besides summary.json (always written).
 OUTPUTS = ("mcap", "rrd", "figures")
 
@@ -111,6 +135,7 @@ class Scenario:
     metrics: MetricsConfig = dataclasses.field(default_factory=MetricsConfig)
     overrides: tuple[str, ...] = ()  # the --set assignments applied on top of `text`
     controller_table: dict | None = None  # a [controller] table that replaced the file's
+    episodes: EpisodesConfig = dataclasses.field(default_factory=EpisodesConfig)
 
     def x0(self) -> np.ndarray:
         """(4n,) initial state."""
@@ -529,16 +554,46 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
     if settle is not None:
         settle = mt.number("settle", low=0.0)
     mt.finish()
+    episodes = _episodes(root.table("episodes"))
     root.finish()
     scen = Scenario(name=Path(source).stem, source=source, text=text, params=params,
                     plant=plant, reference=reference, disturbances=tuple(joint_parts),
                     tip_forces=tuple(tip_parts), constraints=constraints,
                     controller_kind=controller_kind, controller_spec=spec, gains=gains,
                     run=run, sensors=sensor_model, record=record, model_error=model_error,
-                    metrics=MetricsConfig(settle=settle), overrides=tuple(overrides))
+                    metrics=MetricsConfig(settle=settle), overrides=tuple(overrides),
+                    episodes=episodes)
     if plant.kind == "mujoco":
         _check_mujoco(scen, file)
     return scen
+
+
+#: Most episodes a scenario may ask for (each is a run per entry).
+MAX_EPISODES = 10_000
+
+
+def _episodes(table: _Table) -> EpisodesConfig:
+    """``[episodes]``: ``count`` and a ``sample`` table of key path -> distribution."""
+    from fjmj.distributions import parse_distribution
+
+    count = table.integer("count", EpisodesConfig.count, low=1)
+    if count > MAX_EPISODES:
+        raise table.error("count", f"an integer <= {MAX_EPISODES}, got {count}")
+    sample = table.table("sample")
+    pairs = []
+    for key in sample.data:
+        text = sample.string(key)
+        if not _KEY_PATH.match(key) or key.split(".")[0] == "episodes":
+            raise sample.error(key, "a scenario key path like reference.amplitude (the key "
+                                    "of the value that varies)")
+        parse_distribution(text, f"{table.file}: {sample.key(key)}", error=ScenarioError)
+        pairs.append((key, text))
+    sample.finish()
+    table.finish()
+    return EpisodesConfig(count=count, samples=tuple(pairs))
+
+
+_KEY_PATH = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)+$")
 
 
 def _check_depth(data: dict, file: str) -> None:
@@ -861,9 +916,9 @@ def loads(text: str, *, file: str = "<scenario>", overrides: list[str] | tuple[s
         raise ScenarioError(f"{file}: not valid TOML here: tables or arrays nested deeper "
                             f"than {MAX_DEPTH} levels") from None
     spec = None
-    if plugin is not None:
+    if plugin is not None:  # the file's [controller] is dropped; `controller` sets its gains
         spec = (plugin, plugins.load_path(plugin))
-        data["controller"] = {}
+        data["controller"] = dict(controller or {})
     elif controller is not None:
         data["controller"] = dict(controller)
     for assignment in overrides:

@@ -77,11 +77,12 @@ from fjmj.controllers.paper import sdf, sdf_k
 from fjmj.controllers.wrapper import LawController
 from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k
 from fjmj.observers import advance_k, estimate_k, observer_input_k
+from fjmj.search import Search
 
-#: Defaults chosen by scripts/tune_baselines.py on scenarios/tuning/ (docs/tuning.md).
+#: Defaults chosen by the grid protocol of docs/defaults.md on scenarios/tuning/.
 K_DEFAULT = (5.0, 10.0, 20.0, 20.0)  # 1/s, k_1..k_4
 OMEGA_DEFAULT = (0.008, 0.005, 0.02)  # s, ω_2..ω_4
-OBSERVER_GAIN = 30.0  # 1/s, c of the exact NDO (scripts/tune_baselines.py)
+OBSERVER_GAIN = 30.0  # 1/s, c of the exact NDO (docs/defaults.md)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -95,14 +96,26 @@ class Gains:
     n: int  # number of joints
     k: np.ndarray | float = K_DEFAULT  # 1/s, (4, n) surface rates k_j (ẇ_j = -k_j w_j)
     omega: np.ndarray | float = OMEGA_DEFAULT  # s, (3, n) filter time constants ω_j
+    k_scale: float = field(default=1.0, metadata={"low": 0.0, "low_open": True,
+                                                  "search": Search(0.1, 10.0)})
+    # multiplies k (1: as given), the form `fjmj tune` searches
+    omega_scale: float = field(default=1.0, metadata={"low": 0.0, "low_open": True,
+                                                      "search": Search(0.1, 10.0)})
+    # multiplies omega
     observer: observers.ObserverParams = field(
         default_factory=lambda: observers.ObserverParams(kind="exact", gain=OBSERVER_GAIN))
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and self.n >= 1):
             raise ValueError(f"n: expected an integer >= 1, got {self.n!r}")
-        object.__setattr__(self, "k", positive_table(self.k, 4, self.n, "k"))
-        object.__setattr__(self, "omega", positive_table(self.omega, 3, self.n, "omega"))
+        for name, rows in (("k", 4), ("omega", 3)):
+            scale = getattr(self, f"{name}_scale")
+            if not (np.isfinite(scale) and scale > 0):
+                raise ValueError(f"{name}_scale: expected a finite value > 0, got {scale}")
+            table = positive_table(getattr(self, name), rows, self.n, name)
+            if scale != 1.0:
+                table = positive_table(table * scale, rows, self.n, name)
+            object.__setattr__(self, name, table)
         if not isinstance(self.observer, observers.ObserverParams):
             raise ValueError(f"observer: expected an ObserverParams, got "
                              f"{type(self.observer).__name__}")

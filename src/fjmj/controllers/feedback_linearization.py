@@ -51,9 +51,10 @@ from fjmj.controllers.wrapper import LawController
 from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k, solve_spd_k
 from fjmj.inverse_dynamics import torque_jet_k
 from fjmj.observers import advance_k, estimate_k, observer_input_k
+from fjmj.search import Search
 
 #: rad/s, the default closed-loop bandwidth p (all four error poles at -p), chosen by
-#: scripts/tune_baselines.py on scenarios/tuning/tracking (docs/tuning.md). On the paper's arm
+#: the grid protocol of docs/defaults.md on scenarios/tuning/tracking. On the paper's arm
 #: from rest, the
 #: start-up transient drives the rotor to 2.5 rad/s at p = 10 and past the bound of 5 at p = 15.
 DEFAULT_BANDWIDTH = 10.0
@@ -74,7 +75,8 @@ class Gains:
     """
 
     n: int  # number of joints
-    bandwidth: float = DEFAULT_BANDWIDTH  # rad/s, p: the error poles are all at -p
+    bandwidth: float = field(default=DEFAULT_BANDWIDTH, metadata={"search": Search(0.5, 60.0)})
+    # rad/s, p: the error poles are all at -p
     observer: observers.ObserverParams = field(default_factory=_no_observer)  # gain in 1/s
 
     def __post_init__(self) -> None:

@@ -28,6 +28,7 @@ from fjmj.constraints import Bounds, constrained_quantities, constrained_quantit
 from fjmj.controllers.gains import positive_table as _rows
 from fjmj.dynamics import coriolis_into_k, gravity_into_k, mass_matrix_into_k, solve_spd_into_k
 from fjmj.observers import advance_into_k, estimate_into_k, observer_input_into_k
+from fjmj.search import Search
 
 SECTION4_K = np.array([[2.5, 2.5], [4.5, 4.5], [0.1, 0.15], [5.0, 25.0]])
 
@@ -37,7 +38,10 @@ class PaperGains:
     """Design parameters of the law, per step j and joint i. Section 4's values by default.
 
     k, r, l have shape (4, n) (rows j = 1..4); omega has shape (3, n) (rows j = 2, 3, 4). A
-    scalar or one value per row is broadcast over joints.
+    scalar or one value per row is broadcast over joints. k_scale, omega_scale, r_scale and
+    l_scale multiply their tables (1: as given), so that `fjmj tune` can scale Section 4's
+    per-joint tables on an arm of any n; H, λ and the four scales declare their search ranges,
+    each holding the printed value.
     """
 
     n: int  # number of joints
@@ -47,10 +51,20 @@ class PaperGains:
     omega: np.ndarray | float = field(  # (3, n) s, filter time constants ω_ji, j = 2, 3, 4
         default_factory=lambda: [[0.001], [0.0015], [0.0001]]
     )
-    lam: float = field(default=0.8, metadata={"toml": "lambda", "low": 0.0, "low_open": True})
+    lam: float = field(default=0.8, metadata={"toml": "lambda", "low": 0.0, "low_open": True,
+                                              "search": Search(0.1, 5.0)})
     # 1/s, λ of β(t) = H tanh((1 + λt)/H); the TOML key is "lambda"
-    H: float = field(default=2.0, metadata={"low": 1.0, "low_open": True})
+    H: float = field(default=2.0, metadata={"low": 1.0, "low_open": True,
+                                            "search": Search(1.05, 30.0)})
     # saturation of β; the paper does not give it (it requires H > 1)
+    k_scale: float = field(default=1.0, metadata={"low": 0.0, "low_open": True,
+                                                  "search": Search(0.1, 10.0)})
+    omega_scale: float = field(default=1.0, metadata={"low": 0.0, "low_open": True,
+                                                      "search": Search(0.1, 10.0)})
+    r_scale: float = field(default=1.0, metadata={"low": 0.0, "low_open": True,
+                                                  "search": Search(0.1, 10.0)})
+    l_scale: float = field(default=1.0, metadata={"low": 0.0, "low_open": True,
+                                                  "search": Search(0.1, 10.0)})
     observer: observers.ObserverParams = field(default_factory=observers.ObserverParams)
 
     def __post_init__(self) -> None:
@@ -60,10 +74,14 @@ class PaperGains:
             # k42 = 25. For n != 2 every joint gets joint 1's values.
             k = SECTION4_K if n == 2 else SECTION4_K[:, :1]
             object.__setattr__(self, "k", k)
-        object.__setattr__(self, "k", _rows(self.k, 4, n, "k"))
-        object.__setattr__(self, "r", _rows(self.r, 4, n, "r"))
-        object.__setattr__(self, "l", _rows(self.l, 4, n, "l"))
-        object.__setattr__(self, "omega", _rows(self.omega, 3, n, "omega"))
+        for name, rows in (("k", 4), ("r", 4), ("l", 4), ("omega", 3)):
+            scale = getattr(self, f"{name}_scale")
+            if not (np.isfinite(scale) and scale > 0):
+                raise ValueError(f"{name}_scale: expected a finite value > 0, got {scale}")
+            table = _rows(getattr(self, name), rows, n, name)
+            if scale != 1.0:
+                table = _rows(table * scale, rows, n, name)
+            object.__setattr__(self, name, table)
         if not (np.isfinite(self.lam) and self.lam > 0):
             raise ValueError(f"lambda: expected a finite value > 0, got {self.lam}")
         if not (np.isfinite(self.H) and self.H > 1):

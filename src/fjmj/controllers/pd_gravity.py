@@ -30,13 +30,14 @@ Scaling rule (the gains are arm-independent; matrices come from the arm's model)
   M/J = 1…500 and κ = 0.5…1, so one ζ serves arms of very different size. The sampled law
   also needs K_d Δt/J ≲ 1 (a light rotor under a large K_d is unstable at Δt = 1 ms).
 
-The defaults (κ = 0.3, ζ = 1.2, chosen by scripts/tune_baselines.py on set-point tasks) hold
-the paper's arm at q_d = 0.5 rad within 1.6e-4 rad after 5 s, but they do not satisfy Tomei's
-condition for that arm: λ_min = 13.9 against α = 33.5 N·m/rad (`tomei_condition`; it needs κ ≥
-0.85). They rely on gravity being restoring near the hanging pose; with the "horizontal" zero
-angle at q_d = 0.5 rad the slowest linearised decay rate is 0.04 1/s. With κ = 1 (λ_min = 38.2)
-and ζ = 1.2 the error after 5 s is 1.4e-2 rad (the best linearised decay rate there is 0.69
-1/s): a motor-side damper cannot damp the link mode fast through a stiff motor spring.
+The defaults (κ = 0.3, ζ = 1.2, chosen by the grid protocol of docs/defaults.md on set-point
+tasks) hold the paper's arm at q_d = 0.5 rad within 1.6e-4 rad after 5 s, but they do not
+satisfy Tomei's condition for that arm: λ_min = 13.9 against α = 33.5 N·m/rad
+(`tomei_condition`; it needs κ ≥ 0.85). They rely on gravity being restoring near the hanging
+pose; with the "horizontal" zero angle at q_d = 0.5 rad the slowest linearised decay rate is
+0.04 1/s. With κ = 1 (λ_min = 38.2) and ζ = 1.2 the error after 5 s is 1.4e-2 rad (the best
+linearised decay rate there is 0.69 1/s): a motor-side damper cannot damp the link mode fast
+through a stiff motor spring.
 
 The law is the kernel `pd_gravity_law_k` (`fjmj.compiled`): the pure function `pd_gravity_law`
 calls it uncompiled, and `pd_gravity_step_k` is its form for the compiled loop; `make` wraps it
@@ -45,7 +46,7 @@ for the runner.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -56,9 +57,10 @@ from fjmj.constraints import Bounds
 from fjmj.controllers.gains import positive_per_joint
 from fjmj.controllers.wrapper import LawController
 from fjmj.dynamics import gravity_k, mass_matrix_k
+from fjmj.search import Search
 
-#: Defaults chosen by scripts/tune_baselines.py on scenarios/tuning/ (docs/tuning.md).
-KP_RATIO = 0.3  # 1, K_p = KP_RATIO · K (scripts/tune_baselines.py)
+#: Defaults chosen by the grid protocol of docs/defaults.md on scenarios/tuning/.
+KP_RATIO = 0.3  # 1, K_p = KP_RATIO · K (docs/defaults.md)
 ZETA = 1.2  # 1, damping ratio of the link mode in the K_d rule
 
 
@@ -70,8 +72,11 @@ class Gains:
     """
 
     n: int  # number of joints
-    kp_ratio: np.ndarray | float = KP_RATIO  # 1, K_p = kp_ratio · K
-    zeta: np.ndarray | float = ZETA  # 1, K_d = 2 ζ sqrt(K_s (M_ii(q_d) + J))
+    kp_ratio: np.ndarray | float = field(default=KP_RATIO,
+                                         metadata={"search": Search(0.03, 30.0)})
+    # 1, K_p = kp_ratio · K
+    zeta: np.ndarray | float = field(default=ZETA, metadata={"search": Search(0.2, 5.0)})
+    # 1, K_d = 2 ζ sqrt(K_s (M_ii(q_d) + J))
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and self.n >= 1):

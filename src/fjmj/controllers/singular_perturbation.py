@@ -40,7 +40,7 @@ for the compiled loop; `make` wraps it for the runner.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -51,11 +51,12 @@ from fjmj.constraints import Bounds
 from fjmj.controllers.gains import positive_per_joint
 from fjmj.controllers.wrapper import LawController
 from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k
+from fjmj.search import Search
 
-#: Defaults chosen by scripts/tune_baselines.py on scenarios/tuning/ (docs/tuning.md).
-BANDWIDTH = 5.0  # rad/s, ω of the slow (rigid) loop (scripts/tune_baselines.py)
+#: Defaults chosen by the grid protocol of docs/defaults.md on scenarios/tuning/.
+BANDWIDTH = 5.0  # rad/s, ω of the slow (rigid) loop (docs/defaults.md)
 ZETA = 1.0  # 1, ζ of the slow loop
-ZETA_FAST = 1.0  # 1, ζ_f of the fast (spring) mode (scripts/tune_baselines.py)
+ZETA_FAST = 1.0  # 1, ζ_f of the fast (spring) mode (docs/defaults.md)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -66,9 +67,14 @@ class Gains:
     """
 
     n: int  # number of joints
-    bandwidth: np.ndarray | float = BANDWIDTH  # rad/s, slow-loop natural frequency ω
-    zeta: np.ndarray | float = ZETA  # 1, slow-loop damping ratio ζ
-    zeta_fast: np.ndarray | float = ZETA_FAST  # 1, K_f = 2 ζ_f sqrt(K J)
+    bandwidth: np.ndarray | float = field(default=BANDWIDTH,
+                                          metadata={"search": Search(0.3, 60.0)})
+    # rad/s, slow-loop natural frequency ω
+    zeta: np.ndarray | float = field(default=ZETA, metadata={"search": Search(0.3, 3.0)})
+    # 1, slow-loop damping ratio ζ
+    zeta_fast: np.ndarray | float = field(default=ZETA_FAST,
+                                          metadata={"search": Search(0.05, 5.0)})
+    # 1, K_f = 2 ζ_f sqrt(K J)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and self.n >= 1):

@@ -21,6 +21,8 @@ SUITE = SCENARIOS / "suite"
 TUNING = SCENARIOS / "tuning"
 #: The committed MJCF files of the presets.
 MODELS = ROOT / "models"
+#: The tuned gains `fjmj tune` wrote for the leaderboard (`fjmj bench --gains`).
+TUNED = ROOT / "tuned"
 
 
 @functools.cache

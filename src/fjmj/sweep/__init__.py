@@ -12,25 +12,20 @@ from the rows, sorted by run index.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
-import signal
 import sys
-import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from fjmj.summary import strict, write_text
 from fjmj.sweep import stats
-from fjmj.sweep.executors import EXECUTORS, execute, load, preflight
+from fjmj.sweep.executors import EXECUTORS, load, preflight
+from fjmj.sweep.journal import JOURNAL, run_journaled
 from fjmj.sweep.spec import SweepError, SweepSpec, fingerprint, make_spec, plan, toml_text
 
 __all__ = ["SweepResult", "add_arguments", "cmd_sweep", "make_spec", "run_sweep"]
 
-JOURNAL = "results.jsonl"
 #: Test hook: "K:PATH,..." makes the worker process of run K kill itself (SIGKILL) unless PATH
 #: exists, creating it ("K:" with no PATH: on every attempt). Never in the main process.
 KILL_ENV = "FJMJ_SWEEP_TEST_KILL"
@@ -59,37 +54,6 @@ class SweepResult:
     steps: int = 0
 
 
-def read_journal(path: Path, fp: str) -> dict[int, dict]:
-    """The rows of a journal by run index; a torn last line (a kill mid-write) is dropped and
-    the file rewritten without it. Raises `SweepError` for another sweep's journal."""
-    if not path.exists():
-        return {}
-    text = path.read_text()
-    lines = text.split("\n")
-    rows: dict[int, dict] = {}
-    good = []
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if number == len(lines):  # the torn last line
-                continue
-            raise SweepError(f"--resume: {path}: line {number} is not JSON") from None
-        if not isinstance(row, dict) or not isinstance(row.get("run"), int):
-            raise SweepError(f"--resume: {path}: line {number} is not a sweep row")
-        if row.get("fingerprint") != fp:
-            raise SweepError(f"--resume: {path} belongs to another sweep (fingerprint "
-                             f"{row.get('fingerprint')}, this sweep {fp}); use another --out, "
-                             "or leave out --resume to start over")
-        rows.setdefault(row["run"], {k: v for k, v in row.items() if k != "fingerprint"})
-        good.append(line)
-    if len(good) != sum(1 for line in lines if line.strip()):
-        write_text(path, "".join(f"{line}\n" for line in good))
-    return rows
-
-
 def _clear(out: Path) -> None:
     """Remove a previous sweep's files from `out` (no stale file survives a rerun)."""
     for name in (JOURNAL, "results.csv", "results.parquet", "sweep.md"):
@@ -108,7 +72,7 @@ def _kill_hook() -> dict[int, str]:
     return out
 
 
-def _validate(spec: SweepSpec, jobs: list, n_entries: int) -> None:
+def validate(spec: SweepSpec, jobs: list, n_entries: int) -> None:
     """Load run 0's scenario with each controller, each sampled key at its distribution's
     centre, and each grid value once, before any run starts: raises the loader's one-line
     error (a bad key, or a grid value out of range). A draw out of range is not an error here
@@ -165,9 +129,7 @@ def run_sweep(spec: SweepSpec, *, out: str | Path | None = None, jobs: int = 1,
         UserError: bad arguments, a scenario the loader rejects, a journal from another
             sweep, or an unusable executor; all before any run starts.
     """
-    from tqdm import tqdm
-
-    from fjmj import bench
+    from fjmj.entries import entries as chosen
 
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise SweepError(f"--jobs: expected a whole number >= 1, got {jobs}")
@@ -178,9 +140,9 @@ def run_sweep(spec: SweepSpec, *, out: str | Path | None = None, jobs: int = 1,
         text = resolve(spec.scenario).read_text()
     except OSError as exc:
         raise SweepError(f"{spec.scenario}: cannot read: {exc.strerror}") from None
-    entries = bench.entries(list(spec.controllers)) if spec.controllers is not None else None
+    entries = chosen(list(spec.controllers)) if spec.controllers is not None else None
     todo = plan(spec, text, entries, kill=_kill_hook())
-    _validate(spec, todo, len(entries) if entries else 1)
+    validate(spec, todo, len(entries) if entries else 1)
     total = len(todo)
     fp = fingerprint(spec, text)
     name = Path(spec.scenario).stem
@@ -189,55 +151,18 @@ def run_sweep(spec: SweepSpec, *, out: str | Path | None = None, jobs: int = 1,
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SweepError(f"--out {out}: cannot create: {exc.strerror}") from None
-    journal = out / JOURNAL
-    if resume:
-        done = read_journal(journal, fp)
-    else:
+    if not resume:
         _clear(out)
-        done = {}
-    todo = [j for j in todo if j.index not in done]
-    new: list[dict] = []
-    counted = {"steps": 0}
-    bar = tqdm(total=len(done) + len(todo), initial=len(done), unit="run", disable=quiet,
-               dynamic_ncols=True)
-    start = time.perf_counter()
-
-    with open(journal, "a") as fh:
-        def take(row: dict) -> None:
-            fh.write(json.dumps(strict({"fingerprint": fp, **row}), allow_nan=False) + "\n")
-            fh.flush()
-            new.append(row)
-            counted["steps"] += row["steps"]
-            bar.update(1)
-            rate = counted["steps"] / max(time.perf_counter() - start, 1e-9)
-            bar.set_postfix_str(f"{rate:.3g} steps/s, last: {row['status']}")
-            if on_row is not None:
-                on_row(row)
-
-        interrupted = False
-        old_term = None
-        if threading.current_thread() is threading.main_thread():
-            old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
-        try:
-            execute(todo, executor=executor, workers=jobs, address=address, on_row=take)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            bar.close()
-            if old_term is not None:
-                signal.signal(signal.SIGTERM, old_term)
-    rows = sorted([*done.values(), *new], key=lambda r: r["run"])
+    ran = run_journaled(todo, out=out, fp=fp, resume=resume, executor=executor, workers=jobs,
+                        address=address, quiet=quiet, on_row=on_row)
+    rows, interrupted = ran.rows, ran.interrupted
     if header is None:
         header = [f"Scenario `{spec.scenario}`."]
     header = [*header, "", *_describe(spec, fp)]
     paths = stats.write_outputs(rows, out, title=name, total=total, header=header, plots=plots)
-    paths["journal"] = journal
+    paths["journal"] = out / JOURNAL
     return SweepResult(rows=rows, total=total, out=out, fingerprint=fp,
-                       interrupted=interrupted, paths=paths, steps=counted["steps"])
-
-
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+                       interrupted=interrupted, paths=paths, steps=ran.steps)
 
 
 def _describe(spec: SweepSpec, fp: str) -> list[str]:

@@ -21,9 +21,10 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
-from fjmj.bench import MARGIN_NAMES
 from fjmj.errors import UserError
+from fjmj.metrics import MARGIN_NAMES
 from fjmj.sweep.spec import RunJob, SweepError, value_columns
 
 EXECUTORS = ("local", "ray")
@@ -57,6 +58,8 @@ def make_row(job: RunJob, *, status: str, message: str, steps: int = 0,
     from fjmj.deps import versions
 
     row = {"run": job.index, "variant": job.variant, "controller": job.controller}
+    if job.scenario is not None:
+        row.update(scenario=job.scenario, episode=job.variant)
     for key, value in job.values.items():
         row.update(value_columns(key, value))
     if "run.seed" not in row:
@@ -115,18 +118,57 @@ def run_one(job: RunJob, *, hooks: bool = True) -> dict:
     except UserError as exc:
         return make_row(job, status=INVALID, message=str(exc))
     try:
-        result = scen.simulate()
+        result = _simulate(scen, job)
         if result.status == Status.INTERRUPTED:
             raise KeyboardInterrupt
-        met = metrics.of_run(scen, result).as_dict()
+        met = metrics.of_run(scen, result)
+        if job.out is not None:
+            _write_folder(scen, result, met, job)
+        met = met.as_dict()
     except Exception as exc:  # a sampled variant that breaks a law is a row, not a crash
         text = " ".join(str(exc).split())
         return make_row(job, status=ERROR, message=f"{type(exc).__name__}: {text}",
                         seed=scen.run.seed)
     if job.table is None and job.plugin is None:
         job = dataclasses.replace(job, controller=scen.controller_kind)
-    return make_row(job, status=met["status"], message=result.message,
-                    steps=result.n_samples, seed=scen.run.seed, metrics=met)
+    row = make_row(job, status=met["status"], message=result.message,
+                   steps=result.n_samples, seed=scen.run.seed, metrics=met)
+    row["engine"] = result.engine
+    return row
+
+
+def _simulate(scen, job: RunJob):
+    """The run, recorded into the job's folder when it asks for it."""
+    if job.record and job.out is not None:
+        from fjmj.recording.session import record_scenario
+
+        return record_scenario(scen, Path(job.out), outputs=("mcap", "rrd")).result
+    return scen.simulate()
+
+
+#: Every TRACE_STRIDE-th control step goes into trace.npz (the leaderboard's figures).
+TRACE_STRIDE = 10
+
+
+def _write_folder(scen, result, met, job: RunJob) -> None:
+    """summary.json (and trace.npz with `RunJob.trace`) in the job's folder."""
+    import numpy as np
+
+    from fjmj.deps import versions
+    from fjmj.summary import run_summary, write_json
+
+    out = Path(job.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "summary.json", run_summary(
+        scen, result, met, versions=versions(),
+        outputs={"mcap": "run.mcap" if job.record else None,
+                 "rrd": "run.rrd" if job.record else None, "figures": []}))
+    if job.trace:
+        n = scen.params.n
+        z1 = np.linalg.norm(result["x"][:, :n] - result["ref"][:, 0, :], axis=1)
+        tmp = out / f".trace.{os.getpid()}.npz"
+        np.savez(tmp, t=result["t"][::TRACE_STRIDE], z1=z1[::TRACE_STRIDE])
+        os.replace(tmp, out / "trace.npz")
 
 
 def failed_row(job: RunJob, why: str) -> dict:
@@ -136,7 +178,8 @@ def failed_row(job: RunJob, why: str) -> dict:
 
 
 def execute(jobs: list[RunJob], *, executor: str = "local", workers: int = 1,
-            address: str | None = None, on_row: Callable[[dict], None]) -> None:
+            address: str | None = None, on_row: Callable[[dict], None],
+            pool: LocalPool | None = None) -> None:
     """Run `jobs`, calling `on_row(row)` for each as it arrives.
 
     Args:
@@ -145,6 +188,8 @@ def execute(jobs: list[RunJob], *, executor: str = "local", workers: int = 1,
         workers: processes (local) or CPUs of a local Ray; 1 with local runs here, no pool.
         address: a Ray cluster to join (ray only).
         on_row: called in this process for each row.
+        pool: a `LocalPool` to run in (local, workers > 1): its processes, their imports and
+            compiled loops are kept for the next call (`fjmj tune` calls once per trial).
 
     Raises:
         SweepError: a bad executor, or a Ray that is missing or does not answer.
@@ -156,8 +201,11 @@ def execute(jobs: list[RunJob], *, executor: str = "local", workers: int = 1,
     elif workers <= 1:
         for job in jobs:
             on_row(run_one(job, hooks=False))
+    elif pool is not None:
+        run_local(jobs, workers=workers, on_row=on_row, pool=pool)
     else:
-        run_local(jobs, workers=workers, on_row=on_row)
+        with LocalPool(workers) as own:
+            run_local(jobs, workers=workers, on_row=on_row, pool=own)
 
 
 def preflight(executor: str, address: str | None) -> None:
@@ -213,8 +261,33 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         proc.join(timeout=5)
 
 
-def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None]) -> None:
-    """`jobs` in a spawn `ProcessPoolExecutor` of `workers` processes.
+class LocalPool:
+    """A spawn `ProcessPoolExecutor` of `workers` processes that outlives one `run_local`
+    (a context manager: the processes end when it closes, or at once on an error)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.executor = _new_pool(workers)
+
+    def renew(self) -> ProcessPoolExecutor:
+        """A fresh executor in place of a broken one (its processes are gone)."""
+        self.executor.shutdown(wait=True)
+        self.executor = _new_pool(self.workers)
+        return self.executor
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, kind, value, tb) -> None:
+        if kind is None:
+            self.executor.shutdown(wait=True)
+        else:
+            _stop(self.executor)
+
+
+def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None],
+              pool: LocalPool) -> None:
+    """`jobs` in the processes of `pool`.
 
     At most `workers` runs are in flight. When a worker dies, the pool breaks and every run
     in flight is charged one failed attempt and queued again; a fresh pool then runs each
@@ -224,7 +297,7 @@ def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None
     todo = deque(jobs)
     attempts: dict[int, int] = {}
     inflight: dict = {}
-    pool = _new_pool(workers)
+    executor = pool.executor
     try:
         while todo or inflight:
             while todo and len(inflight) < workers:
@@ -232,7 +305,7 @@ def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None
                 if alone and inflight:
                     break
                 job = todo.popleft()
-                inflight[pool.submit(_pool_run, job)] = job
+                inflight[executor.submit(_pool_run, job)] = job
                 if alone:
                     break
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
@@ -255,12 +328,10 @@ def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None
                 done = wait(inflight)[0] if broken is not None and inflight else set()
             if broken is not None:
                 todo = deque(sorted(todo, key=lambda j: j.index))
-                pool.shutdown(wait=True)
-                pool = _new_pool(workers)
+                executor = pool.renew()
     except BaseException:
-        _stop(pool)
+        _stop(pool.executor)
         raise
-    pool.shutdown(wait=True)
 
 
 # --- Ray -------------------------------------------------------------------------------------

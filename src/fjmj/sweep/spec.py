@@ -42,45 +42,16 @@ from typing import Any
 
 import numpy as np
 
+from fjmj.distributions import Distribution, parse_distribution
 from fjmj.errors import UserError
 
 #: Bumped when the meaning of a fingerprinted argument changes.
 FORMAT = 1
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
-_DIST = re.compile(r"^\s*([A-Za-z_]\w*)\s*\((.*)\)\s*$")
-DISTRIBUTIONS = ("uniform", "normal", "scale")
-_DIST_USAGE = "uniform(lo,hi), normal(mu,sigma) or scale(lo,hi)"
 
 
 class SweepError(UserError, ValueError):
     """A bad sweep argument: one line."""
-
-
-@dataclass(frozen=True)
-class Distribution:
-    """One ``--sample`` distribution.
-
-    Attributes:
-        kind: "uniform" (a, b the bounds), "normal" (a the mean, b the standard deviation) or
-            "scale" (the current value times a factor uniform in [a, b]).
-        a, b: its two parameters, in the key's units (dimensionless factors for scale).
-    """
-
-    kind: str
-    a: float
-    b: float
-
-    def draw(self, rng: np.random.Generator, current: Any) -> Any:
-        """A value shaped like `current` (a number or a nested list): a draw per element."""
-        shape = np.shape(current) if isinstance(current, list) else ()
-        if self.kind == "uniform":
-            value = rng.uniform(self.a, self.b, size=shape)
-        elif self.kind == "normal":
-            value = rng.normal(self.a, self.b, size=shape)
-        else:
-            value = np.asarray(current, dtype=np.float64) * rng.uniform(self.a, self.b,
-                                                                         size=shape)
-        return value.tolist() if shape else float(value)
 
 
 @dataclass(frozen=True)
@@ -158,6 +129,12 @@ class RunJob:
         run_seed: the run.seed the sweep set, or None when the user chose it.
         kill_marker: test hook: a worker that finds no file here creates it and kills itself
             (SIGKILL); "" kills it on every attempt; None (always, outside tests) does nothing.
+        scenario: the suite scenario's name when `fjmj bench` runs it (the row then has
+            ``scenario`` and ``episode`` columns, the episode being the variant), else None.
+        out: the run's folder, where the worker writes summary.json (and, with `record`,
+            run.mcap and run.rrd, and with `trace`, trace.npz), or None.
+        record: write the recording too.
+        trace: write trace.npz (t and ‖z1‖ every `fjmj.bench.TRACE_STRIDE` steps).
     """
 
     index: int
@@ -171,6 +148,10 @@ class RunJob:
     values: dict = field(default_factory=dict)
     run_seed: int | None = None
     kill_marker: str | None = None
+    scenario: str | None = None
+    out: str | None = None
+    record: bool = False
+    trace: bool = False
 
 
 # --- parsing ---------------------------------------------------------------------------------
@@ -224,34 +205,11 @@ def parse_grid(text: str) -> Grid:
                 text=text)
 
 
-def parse_distribution(text: str, where: str) -> Distribution:
-    """``uniform(lo,hi)``, ``normal(mu,sigma)`` or ``scale(lo,hi)``."""
-    bad = SweepError(f"{where}: expected {_DIST_USAGE}, got {text!r}")
-    m = _DIST.match(text)
-    if not m or m.group(1) not in DISTRIBUTIONS:
-        raise bad
-    args = [a.strip() for a in m.group(2).split(",")]
-    if len(args) != 2:
-        raise SweepError(f"{where}: {m.group(1)} takes two numbers ({_DIST_USAGE}), "
-                         f"got {text!r}")
-    try:
-        a, b = (float(x) for x in args)
-    except ValueError:
-        raise bad from None
-    if not (math.isfinite(a) and math.isfinite(b)):
-        raise SweepError(f"{where}: expected finite numbers, got {text!r}")
-    kind = m.group(1)
-    if kind == "normal" and b < 0:
-        raise SweepError(f"{where}: normal(mu,sigma) needs sigma >= 0, got {text!r}")
-    if kind != "normal" and a > b:
-        raise SweepError(f"{where}: {kind}(lo,hi) needs lo <= hi, got {text!r}")
-    return Distribution(kind, a, b)
-
-
 def parse_sample(text: str) -> Sample:
     """``KEY=DIST``."""
     key, rhs = _split_assignment(text, "--sample")
-    return Sample(key=key, dist=parse_distribution(rhs, f"--sample {text!r}"), text=text)
+    return Sample(key=key, dist=parse_distribution(rhs, f"--sample {text!r}", error=SweepError),
+                  text=text)
 
 
 def make_spec(scenario: str, *, grid: list[str] = (), sample: list[str] = (),

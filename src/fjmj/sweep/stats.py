@@ -18,32 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
+from fjmj.stats import Z95, wilson
 from fjmj.summary import strict, write_text
 from fjmj.sweep.executors import metric_columns
 
-#: z of a two-sided 95 % normal interval, Φ⁻¹(0.975).
-Z95 = 1.959963984540054
+__all__ = ["Z95", "columns", "csv_text", "markdown", "wilson", "write_outputs", "write_parquet"]
+
 QUANTILES = (0.05, 0.5, 0.95)
-HEAD = ("run", "variant", "controller")
+HEAD = ("run", "scenario", "episode", "variant", "controller")  # those the rows have
 TAIL = ("run.seed", "status", "message", "steps")
+END = ("engine",)  # after the metrics, then the *_version columns
 VOLATILE = ("wall_time", "real_time_factor")  # the only columns that differ between reruns
-
-
-def wilson(k: int, n: int, *, z: float = Z95) -> tuple[float, float] | None:
-    """The Wilson score interval of a binomial proportion k/n (None when n = 0).
-
-    (p̂ + z²/2n ± z √(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n), p̂ = k/n; unlike p̂ ± z √(p̂(1 − p̂)/n)
-    it stays in [0, 1] and does not collapse to a point at k = 0 or k = n.
-    """
-    if n <= 0:
-        return None
-    if not 0 <= k <= n:
-        raise ValueError(f"wilson: expected 0 <= k <= n, got k = {k}, n = {n}")
-    p = k / n
-    denom = 1.0 + z * z / n
-    center = (p + z * z / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, center - half), min(1.0, center + half)
 
 
 def numeric_columns() -> list[str]:
@@ -52,15 +37,22 @@ def numeric_columns() -> list[str]:
 
 
 def columns(rows: list[dict]) -> list[str]:
-    """Column order: run, variant, controller, the swept values (first appearance), run.seed,
-    status, message, steps, then the metrics."""
-    fixed = [*HEAD, *TAIL, *metric_columns()]
+    """Column order: run, (scenario, episode: bench's rows), variant, controller, the swept
+    values (first appearance), run.seed, status, message, steps, the metrics, then engine
+    and the versions that ran it (where the rows have them)."""
+    fixed = {*HEAD, *TAIL, *metric_columns(), *END, "fingerprint"}
     values: dict[str, None] = {}
+    tail: dict[str, None] = {}
     for row in rows:
         for key in row:
-            if key not in fixed and key != "fingerprint":
+            if key.endswith("_version") or key in END:
+                tail.setdefault(key)
+            elif key not in fixed:
                 values.setdefault(key)
-    return [*HEAD, *values, *TAIL, *metric_columns()]
+    head = [h for h in HEAD if any(h in row for row in rows) or h not in ("scenario",
+                                                                            "episode")]
+    ends = [e for e in END if e in tail] + [k for k in tail if k not in END]
+    return [*head, *values, *TAIL, *metric_columns(), *ends]
 
 
 @dataclass(frozen=True)
@@ -213,9 +205,10 @@ def write_parquet(rows: list[dict], path: Path) -> Path:
     arrays, fields = [], []
     for col in cols:
         data = [strict(r.get(col)) for r in rows]
-        if col in ("run", "variant", "steps", "run.seed"):
+        if col in ("run", "episode", "variant", "steps", "run.seed"):
             typ = pa.int64()
-        elif col in ("controller", "status", "message"):
+        elif col in ("scenario", "controller", "status", "message", *END) or \
+                col.endswith("_version"):
             typ = pa.string()
         elif col in metric:
             typ = pa.float64()

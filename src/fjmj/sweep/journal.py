@@ -1,0 +1,143 @@
+"""The journal of a set of runs: rows appended to ``results.jsonl`` as they arrive, resumable.
+
+`fjmj sweep` and `fjmj bench` both run their `RunJob` lists through `run_journaled`: every
+row is written to the journal (one JSON object a line, flushed, with the run index and the
+fingerprint of what decides the rows) the moment it arrives, so an interrupted run keeps what
+it did, and ``--resume`` runs only the indices the journal lacks.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from fjmj.summary import strict, write_text
+from fjmj.sweep.executors import execute
+from fjmj.sweep.spec import RunJob, SweepError
+
+JOURNAL = "results.jsonl"
+
+
+@dataclass
+class Journaled:
+    """What `run_journaled` did.
+
+    Attributes:
+        rows: the journal's earlier rows and this call's, sorted by run index.
+        interrupted: True when Ctrl-C or SIGTERM stopped it.
+        steps: control steps simulated by this call.
+        new: rows this call ran.
+    """
+
+    rows: list[dict]
+    interrupted: bool
+    steps: int
+    new: int
+
+
+def read_journal(path: Path, fp: str, what: str = "sweep") -> dict[int, dict]:
+    """The rows of a journal by run index; a torn last line (a kill mid-write) is dropped and
+    the file rewritten without it.
+
+    Raises:
+        SweepError: a line that is not a row of this fingerprint (another sweep's journal).
+    """
+    if not path.exists():
+        return {}
+    text = path.read_text()
+    lines = text.split("\n")
+    rows: dict[int, dict] = {}
+    good = []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines):  # the torn last line
+                continue
+            raise SweepError(f"--resume: {path}: line {number} is not JSON") from None
+        if not isinstance(row, dict) or not isinstance(row.get("run"), int):
+            raise SweepError(f"--resume: {path}: line {number} is not a sweep row")
+        if row.get("fingerprint") != fp:
+            raise SweepError(f"--resume: {path} belongs to another {what} (fingerprint "
+                             f"{row.get('fingerprint')}, this {what} {fp}); use another --out, "
+                             "or leave out --resume to start over")
+        rows.setdefault(row["run"], {k: v for k, v in row.items() if k != "fingerprint"})
+        good.append(line)
+    if len(good) != sum(1 for line in lines if line.strip()):
+        write_text(path, "".join(f"{line}\n" for line in good))
+    return rows
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run_journaled(todo: list[RunJob], *, out: Path, fp: str, resume: bool,
+                  executor: str = "local", workers: int = 1, address: str | None = None,
+                  quiet: bool = True, unit: str = "run", what: str = "sweep",
+                  on_row: Callable[[dict], None] | None = None) -> Journaled:
+    """Run `todo` through `execute`, journaling every row in ``out/results.jsonl``.
+
+    Without `resume` the journal starts empty (the caller has cleared the folder); with it,
+    its rows are kept and only the missing run indices run. Ctrl-C (and SIGTERM, in the main
+    thread) stops the runs; what finished stays in the journal and in the result.
+
+    Args:
+        todo: every run, each with a distinct `RunJob.index`.
+        out: the folder of the journal (it exists).
+        fp: the fingerprint every row carries.
+        resume: keep the journal's rows.
+        executor, workers, address: see `fjmj.sweep.executors.execute`.
+        quiet: no progress bar.
+        unit: the progress bar's unit.
+        what: what the journal belongs to, in its errors ("sweep", "bench").
+        on_row: called with each new row after it is journaled (a hook for tests).
+
+    Raises:
+        SweepError: a journal from another fingerprint (with `resume`).
+    """
+    from tqdm import tqdm
+
+    journal = out / JOURNAL
+    done = read_journal(journal, fp, what) if resume else {}
+    if not resume:
+        journal.unlink(missing_ok=True)
+    left = [j for j in todo if j.index not in done]
+    new: list[dict] = []
+    counted = {"steps": 0}
+    bar = tqdm(total=len(done) + len(left), initial=len(done), unit=unit, disable=quiet,
+               dynamic_ncols=True)
+    start = time.perf_counter()
+    interrupted = False
+    with open(journal, "a") as fh:
+        def take(row: dict) -> None:
+            fh.write(json.dumps(strict({"fingerprint": fp, **row}), allow_nan=False) + "\n")
+            fh.flush()
+            new.append(row)
+            counted["steps"] += row["steps"]
+            bar.update(1)
+            rate = counted["steps"] / max(time.perf_counter() - start, 1e-9)
+            bar.set_postfix_str(f"{rate:.3g} steps/s, last: {row['status']}")
+            if on_row is not None:
+                on_row(row)
+
+        old_term = None
+        if threading.current_thread() is threading.main_thread():
+            old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+        try:
+            execute(left, executor=executor, workers=workers, address=address, on_row=take)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+    rows = sorted([*done.values(), *new], key=lambda r: r["run"])
+    return Journaled(rows=rows, interrupted=interrupted, steps=counted["steps"], new=len(new))
