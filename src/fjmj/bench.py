@@ -218,8 +218,9 @@ def run_bench(bench: Plan, *, out: Path, jobs: int = 1, executor: str = "local",
 
 # --- the tables ------------------------------------------------------------------------------
 
-#: Columns that differ between regenerations of the same results (machine load).
-VOLATILE = frozenset({"wall_time", "real_time_factor"})
+#: Columns that differ between regenerations of the same results (machine load), and the run
+#: index (its place in the plan, not what ran).
+VOLATILE = frozenset({"wall_time", "real_time_factor", "run"})
 
 
 def row_differences(new: dict, old: dict) -> tuple[float, str]:

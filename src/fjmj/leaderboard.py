@@ -293,8 +293,13 @@ def build(bench, rows: list[dict], *, out: Path, suite: str, command: str,
         if not bench.nominal else "One run per cell (`--episodes 1`): each scenario as "
         "written.",
         "Cells: the completion rate with its 95 % Wilson interval; medians over the completed "
-        "episodes with 95 % percentile-bootstrap intervals (seed 0, 9999 resamples). Wall "
-        "time is the only column that changes between regenerations.",
+        "episodes with 95 % percentile-bootstrap intervals (seed 0, 9999 resamples).",
+        "Reproducibility: a regeneration with the same versions gives the same bytes apart "
+        "from the wall-time column. The `fjmj` command pins numpy's SIMD dispatch to its "
+        "baseline (`fjmj.portable`): numpy's AVX2/AVX-512 kernels were the one CPU-dependent "
+        "part found (they moved metrics by up to 2e-13 relative), while numba's code for this "
+        "CPU and for a generic one gave the same bits; `tests/test_committed.py` regenerates "
+        "committed runs and holds them to 1e-9 relative.",
     )
     rule = f"**Score:** {metrics.SCORE_RULE}.\n\n" + (
         f"**Ranks:** {SINGLE_RULE}" if bench.nominal else

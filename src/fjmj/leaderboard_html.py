@@ -31,9 +31,10 @@ from fjmj.stats import Interval
 
 #: Alt text of the figures `Leaderboard.figures` names; any other figure's alt is its name.
 FIGURE_ALT = {
-    "profile": "performance profile: for each entry, the fraction of scenarios where its score "
-               "is within a factor of the best",
-    "heatmap": "heat map: the status and RMS |z1| of every entry in every scenario",
+    "profile": "performance profile: for each entry, the fraction of scenarios where its median "
+               "RMS |z1| is within a factor of the best",
+    "heatmap": "heat map: the median RMS |z1| and the completion of every entry in every "
+               "scenario",
 }
 
 #: Link schemes a markdown link may use; any other (javascript:, data:) renders as plain text.

@@ -267,6 +267,14 @@ def _fork_drawing(figs: dict, order: list[str], out: Path, workers: int | None,
     return child
 
 
+def _styles(count: int) -> list[tuple]:
+    """(colour, line style) for `count` series, distinct up to 40: tab20's colours, then the
+    same with dashes."""
+    colours = plt.get_cmap("tab20").colors
+    return [(colours[(2 * i) % 20 + (i // 10) % 2], "-" if i < 20 else "--")
+            for i in range(count)]
+
+
 def plot_episodes(traces: dict, rows: dict[str, list[dict]], path: str | Path, *,
                   title: str) -> Path:
     """One scenario of the leaderboard: ‖z1‖(t) of every entry's episode 0 (left, log scale)
@@ -283,12 +291,12 @@ def plot_episodes(traces: dict, rows: dict[str, list[dict]], path: str | Path, *
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 3.8),
                                       gridspec_kw={"width_ratios": [3, 2]})
     positive = []
-    for name in names:
+    for name, (colour, style) in zip(names, _styles(len(names)), strict=True):
         trace = traces.get(name)
         if trace is None:
             continue
         t, z1 = trace
-        left.semilogy(t, np.maximum(z1, 1e-12), lw=1.0, label=name)
+        left.semilogy(t, np.maximum(z1, 1e-12), lw=1.0, label=name, color=colour, ls=style)
         positive.append(z1[np.isfinite(z1) & (z1 > 0)])
     values = np.concatenate(positive) if positive else np.zeros(0)
     if values.size:  # the start (z1 = 0 at t = 0) must not stretch the axis
@@ -328,9 +336,10 @@ def plot_profile(taus: np.ndarray, rho: dict[str, np.ndarray], path: str | Path)
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     if taus.size:
         end = max(2.0 * float(taus[-1]), 2.0)
-        for name, values in rho.items():
+        for (name, values), (colour, style) in zip(rho.items(), _styles(len(rho)),
+                                                   strict=True):
             ax.step(np.append(taus, end), np.append(values, values[-1] if values.size else 0),
-                    where="post", lw=1.2, label=name)
+                    where="post", lw=1.2, label=name, color=colour, ls=style)
         ax.set_xscale("log", base=2)
         ax.set_xlim(1.0, end)
     ax.set_ylim(0.0, 1.02)
