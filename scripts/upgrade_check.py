@@ -76,16 +76,6 @@ def uv() -> str:
         return found
 
 
-def locked() -> dict[str, str]:
-    """name -> version pinned in requirements-lock.txt."""
-    out = {}
-    for line in LOCK.read_text().splitlines():
-        found = re.match(r"^([A-Za-z0-9._-]+)==([^\s;\\]+)", line)
-        if found:
-            out[re.sub(r"[-_.]+", "-", found.group(1)).lower()] = found.group(2)
-    return out
-
-
 def caps_lifted(folder: Path) -> Path:
     """An overrides file that replaces each of fjmj's capped requirements by its lower bound
     alone (uv's ``--override``)."""
@@ -166,7 +156,9 @@ def main(argv: list[str] | None = None) -> int:
                                         text=True, check=True).stdout)
         modules = json.loads(subprocess.run([str(python), "-c", DISTRIBUTIONS],
                                             capture_output=True, text=True, check=True).stdout)
-        old = locked()
+        from fjmj.deps import read_lock
+
+        old = read_lock(LOCK)
         mode = args.resolution + (", upper bounds lifted" if args.beyond_caps else "")
         print(f"resolved without the lock ({mode}); versions that differ from the lock:")
         moved = [(n, new[n], old.get(n, "not in the lock")) for n in sorted(new)

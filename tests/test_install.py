@@ -23,12 +23,7 @@ INSTALLED = deps.installed  # the truth, before any test patches it
 
 
 def _lock() -> dict[str, str]:
-    pins = {}
-    for line in LOCK.read_text().splitlines():
-        found = re.match(r"^([A-Za-z0-9._-]+)==(\S+)", line)
-        if found:
-            pins[re.sub(r"[-_.]+", "-", found.group(1)).lower()] = found.group(2)
-    return pins
+    return deps.read_lock(LOCK)
 
 
 def _with(name: str, version: str | None):

@@ -352,3 +352,22 @@ def test_text_column_sorts_on_click(page):
     assert [r[2] for r in _rows(page, table, 10)] == [
         "runs/arm3/paper", "runs/arm3/dsc_model", "—"]
     assert _console(page) == []
+
+
+@browser_test
+def test_the_committed_leaderboard_loads_clean_with_every_figure(driver):
+    """docs/leaderboard.html, as `make leaderboard` wrote it: no console message, every figure
+    loads (its run links point where that target leaves the runs, which are not committed)."""
+    committed = Path(__file__).resolve().parent.parent / "docs" / "leaderboard.html"
+    driver.get_log("browser")
+    driver.get(committed.as_uri())
+    assert _console(driver) == []
+    images = driver.execute_script(
+        "return Array.from(document.images, i => [i.getAttribute('src'), i.complete,"
+        " i.naturalWidth]);")
+    assert len(images) == 2 + 20  # the profile, the heat map, one figure per scenario
+    assert all(done and width > 100 for _, done, width in images), images
+    tables = driver.find_elements(By.CSS_SELECTOR, "table")
+    assert len(tables) == 1 + 20
+    rows = tables[1].find_elements(By.CSS_SELECTOR, "tbody tr")
+    assert len(rows) == 14  # every entry in every scenario's table

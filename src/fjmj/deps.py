@@ -160,6 +160,19 @@ def check(extras: tuple[str, ...] = (),
                               f"with `{LOCK_COMMAND}` in fjmj's checkout")
 
 
+def read_lock(path: str | os.PathLike) -> dict[str, str]:
+    """Normalised name -> version of every ``NAME==VERSION`` pin of a requirements lock."""
+    import re
+
+    pins = {}
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            found = re.match(r"^([A-Za-z0-9._-]+)==([^\s;\\]+)", line)
+            if found:
+                pins[canonicalize_name(found.group(1))] = found.group(2)
+    return pins
+
+
 def recorded_versions(path: str | os.PathLike) -> dict[str, str] | None:
     """The versions an earlier result says it was made with, or None (no such file, or none
     readable in it): a summary.json's ``versions``, a results.json's ``*_version`` columns,

@@ -7,6 +7,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from fjmj.stats.tables import scenario_entries
+
 
 def performance_profile(values: Mapping[str, Mapping[str, float]]
                         ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -33,18 +35,10 @@ def performance_profile(values: Mapping[str, Mapping[str, float]]
         ValueError: no scenarios or entries, scenarios with different entries, or a cost that
             is negative or NaN.
     """
-    if not values:
-        raise ValueError("performance_profile: no scenarios")
-    scenarios = list(values)
-    entries = list(values[scenarios[0]])
-    if not entries:
-        raise ValueError(f"performance_profile: scenario {scenarios[0]!r} has no entries")
+    scenarios, entries = scenario_entries(values, "performance_profile")
     ratios = np.empty((len(scenarios), len(entries)))
     for i, s in enumerate(scenarios):
         row = values[s]
-        if set(row) != set(entries) or len(row) != len(entries):
-            raise ValueError(f"performance_profile: scenario {s!r} has entries {sorted(row)}, "
-                             f"{scenarios[0]!r} has {sorted(entries)}")
         cost = np.array([row[e] for e in entries], dtype=np.float64)
         if np.any(np.isnan(cost)) or np.any(cost < 0):
             raise ValueError(f"performance_profile: scenario {s!r}: costs must be >= 0 or "

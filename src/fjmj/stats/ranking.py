@@ -11,6 +11,7 @@ import numpy as np
 from fjmj.stats.intervals import Interval
 from fjmj.stats.multiple import holm
 from fjmj.stats.paired import paired_pvalue, signed_rank_sum
+from fjmj.stats.tables import scenario_entries
 
 #: `tied_ranks`'s rule as the leaderboard states it.
 RANK_RULE = (
@@ -195,17 +196,9 @@ def mean_rank_interval(scores: Mapping[str, Mapping[str, Sequence[float]]], *,
         raise ValueError(f"mean_rank_interval: n_resamples must be >= 1, got {n_resamples}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"mean_rank_interval: confidence must be in (0, 1), got {confidence}")
-    if not scores:
-        raise ValueError("mean_rank_interval: no scenarios")
-    scenarios = list(scores)
-    entries = list(scores[scenarios[0]])
-    if not entries:
-        raise ValueError(f"mean_rank_interval: scenario {scenarios[0]!r} has no entries")
+    scenarios, entries = scenario_entries(scores, "mean_rank_interval")
     tables = []  # per scenario: shape (k, n_s)
     for s in scenarios:
-        if set(scores[s]) != set(entries) or len(scores[s]) != len(entries):
-            raise ValueError(f"mean_rank_interval: scenario {s!r} has entries "
-                             f"{sorted(scores[s])}, {scenarios[0]!r} has {sorted(entries)}")
         rows = [np.asarray(scores[s][e], dtype=np.float64) for e in entries]
         if any(r.ndim != 1 or r.size == 0 or r.size != rows[0].size for r in rows):
             raise ValueError(f"mean_rank_interval: in scenario {s!r} every entry needs the "
