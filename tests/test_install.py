@@ -269,7 +269,10 @@ def test_the_wheel_works_outside_the_repository(tmp_path):
     where = run(str(python), "-c", "import fjmj.data; print(fjmj.data.ROOT)")
     assert where.strip().startswith(str(venv)) and "site-packages" in where
     fjmj = str(venv / "bin" / "fjmj")
-    run(fjmj, "run", "paper_2link", "--out", "r", "--quiet", "--set", "run.duration=2")
+    # The numpy engine: no numba compile for the paper law in this new venv (the bench below
+    # compiles pd_gravity's loop there, so the compiled path is exercised too).
+    run(fjmj, "run", "paper_2link", "--out", "r", "--quiet", "--set", "run.duration=2",
+        "--engine", "numpy")
     assert sorted(p.name for p in (away / "r").iterdir()) == \
         ["figures", "run.mcap", "run.rrd", "summary.json"]
     run(fjmj, "bench", "--controllers", "pd_gravity", "--out", "b", "--quiet", "--episodes", "1")
