@@ -173,6 +173,7 @@ def test_bad_bench_input_is_one_line_and_exit_2(tmp_path, capsys, mini_suite):
         (["--suite", str(tmp_path / "missing")], "not a folder"),
         (["--suite", str(mini_suite), "--episodes", "0"], "--episodes: expected a whole number"),
         (["--suite", str(mini_suite), "--jobs", "0"], "--jobs: expected a whole number >= 1"),
+        (["--suite", str(mini_suite), "--seed", "-1"], "--seed: expected a whole number >= 0"),
         (["--gains", str(tmp_path / "none")], "--gains"),
     ]
     for args, message in cases:

@@ -147,7 +147,11 @@ def test_bad_tune_input_is_one_line_and_exit_2(tmp_path, capsys, biased):
              (["nope", "--budget", "3"], "unknown controller 'nope'"),
              (["nospace:make", "--budget", "3"], "its gains declare no search space"),
              (["paper", "--budget", "3", "--tuning-set", str(tmp_path / "x")], "not a folder"),
-             ([",", "--budget", "3"], "ENTRIES: expected entry names")]
+             ([",", "--budget", "3"], "ENTRIES: expected entry names"),
+             (["pd_gravity", "--budget", "3", "--seed", "-1"],
+              "--seed: expected a whole number >= 0"),
+             (["pd_gravity", "--budget", "2", "--storage", "nourl"],
+              "--storage nourl: ArgumentError: Could not parse SQLAlchemy URL")]
     for args, message in cases:
         assert cli.main(["tune", *args, "--out", str(tmp_path / "o"), "--quiet"]) == 2
         err = capsys.readouterr().err

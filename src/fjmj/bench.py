@@ -123,6 +123,8 @@ def plan(files: list[Path], chosen: list[Entry], *, episodes: int | None = None,
 
     if episodes is not None and episodes < 1:
         raise BenchError(f"--episodes: expected a whole number >= 1, got {episodes}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise BenchError(f"--seed: expected a whole number >= 0, got {seed}")
     nominal = episodes == 1
     jobs: list[RunJob] = []
     scenarios, counts, texts = {}, {}, []

@@ -255,11 +255,14 @@ def tune(entry: Entry, files: list[Path], *, budget: int, sampler: str = "tpe", 
         TuneError: a bad budget, sampler or storage; an entry without a search space.
     """
     import optuna
+    from sqlalchemy.exc import SQLAlchemyError
 
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise TuneError(f"--budget: expected a whole number >= 1, got {budget}")
     if sampler not in SAMPLERS:
         raise TuneError(f"--sampler: expected one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise TuneError(f"--seed: expected a whole number >= 0, got {seed}")
     space = space_of(entry)
     start = time.perf_counter()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -273,7 +276,7 @@ def tune(entry: Entry, files: list[Path], *, budget: int, sampler: str = "tpe", 
             study = optuna.create_study(study_name=f"fjmj-{entry.name}-{fp}", storage=storage,
                                         sampler=_sampler(sampler, seed, space, budget),
                                         direction="minimize", load_if_exists=True)
-        except (ValueError, ImportError) as exc:
+        except (ValueError, ImportError, SQLAlchemyError) as exc:  # the URL the user gave
             raise TuneError(f"--storage {storage}: {type(exc).__name__}: "
                             f"{' '.join(str(exc).split())[:150]}") from None
         done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
