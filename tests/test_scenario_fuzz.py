@@ -298,3 +298,31 @@ def test_any_export_model_output_path_exits_0_or_2(tmp_path_factory, data):
     if _assert_clean(["export-model", "-o", target]) == 0:  # in place, no temporary file left
         assert Path(target).read_text().startswith("<mujoco")
         assert not [p for p in Path(target).parent.iterdir() if p.name.endswith(".tmp")]
+
+
+@pytest.mark.parametrize("depth", [2, 10, 29, 30])
+def test_values_nested_up_to_the_limit_give_one_short_line_at_once(tmp_path, depth, capsys):
+    """A list nested `depth` deep at robot.mass (2 levels below the root, so 31 and 32 at the
+    deepest, the limit), in a file, through --set and through a sweep's --grid: one line of at
+    most 300 characters, in well under a second (formatting it was 2^depth before)."""
+    import time
+
+    from fjmj.scenario import MAX_DEPTH
+
+    value = "1.0"
+    for _ in range(depth):
+        value = f"[{value}, 2.0]"
+    assert depth + 2 <= MAX_DEPTH
+    scenario = tmp_path / "deep.toml"
+    paper = ROOT / "scenarios" / "paper_2link.toml"
+    scenario.write_text(paper.read_text().replace('preset = "paper_2link"',
+                                                   f'preset = "paper_2link"\nmass = {value}', 1))
+    for args in (["validate", str(scenario)],
+                 ["validate", str(paper), "--set", f"robot.mass={value}"],
+                 ["sweep", str(paper), "--grid", f"robot.mass={value}", "--quiet",
+                  "--out", str(tmp_path / "sweep")]):
+        start = time.perf_counter()
+        assert cli.main(args) == 2
+        assert time.perf_counter() - start < 2.0
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and len(err) <= MAX_MESSAGE + 40, err

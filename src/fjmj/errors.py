@@ -42,13 +42,16 @@ def brief(value: object, limit: int = MAX_VALUE) -> str:
             return text
         tail = f"… {len(value)} value{'s' if len(value) != 1 else ''}]"
         items: list[str] = []
-        for item in value:
-            shown = brief(item, limit)
-            if len(", ".join([*items, shown])) + len(tail) + 3 > limit:
-                if not items:  # the first item alone is too long: shorten it
-                    items.append(brief(item, max(8, limit - len(tail) - 3)))
+        used = 1 + len(tail)  # "[" and the tail
+        for item in value:  # each item once, in the room left: linear in the nesting depth
+            room = limit - used - 2  # ", " after it
+            if room < 1:
+                break
+            shown = brief(item, room)
+            if used + len(shown) + 2 > limit:
                 break
             items.append(shown)
+            used += len(shown) + 2
         return "[" + "".join(f"{item}, " for item in items) + tail
     if isinstance(value, str):
         text = repr(value)
