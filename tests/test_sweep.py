@@ -196,6 +196,11 @@ def test_a_killed_worker_is_retried_and_a_run_that_always_kills_it_fails(referen
     ([], "nothing to sweep: give --grid KEY=v1,v2,... or --sample KEY=DIST"),
     (["--grid", "controller.H=2", "--grid", "controller.H=3"],
      "controller.H: swept twice (one --grid or --sample per key)"),
+    (["--grid", "run.duration=0.2,0.4", "--grid", "run={duration=0.3}"],
+     "run.duration: swept inside run, which is swept too (the one set last would hide the "
+     "other); sweep one of them"),
+    (["--sample", "robot.stiffness=scale(0.9,1.1)", "--grid", "robot={preset='paper_2link'}"],
+     "robot.stiffness: swept inside robot, which is swept too"),
     (["--grid", "controller.H=2", "--controllers", "nosuch"],
      "--controllers: unknown controller 'nosuch'"),
     (["--grid", "controller.H=2", "--executor", "dask"],

@@ -236,9 +236,14 @@ def make_spec(scenario: str, *, grid: list[str] = (), sample: list[str] = (),
     grids = tuple(parse_grid(g) for g in grid)
     samples = tuple(parse_sample(s) for s in sample)
     keys = [g.key for g in grids] + [s.key for s in samples]
-    for key in keys:
-        if keys.count(key) > 1:
-            raise SweepError(f"{key}: swept twice (one --grid or --sample per key)")
+    for i, key in enumerate(keys):
+        for other in keys[i + 1:]:
+            if other == key:
+                raise SweepError(f"{key}: swept twice (one --grid or --sample per key)")
+            if other.startswith(key + ".") or key.startswith(other + "."):
+                inner, outer = (other, key) if other.startswith(key + ".") else (key, other)
+                raise SweepError(f"{inner}: swept inside {outer}, which is swept too (the "
+                                 "one set last would hide the other); sweep one of them")
     names = None
     if controllers is not None:
         items = controllers.split(",") if isinstance(controllers, str) else controllers
