@@ -198,3 +198,16 @@ def test_gains_files_become_tuned_entries(tmp_path):
     assert (entry.name, entry.group, entry.table) == (
         "pd_gravity_tuned", "tuned, budget 60", {"kind": "pd_gravity", "kp_ratio": 0.5})
     assert [e.name for e in bench.entries(None, tuned=[entry])][-1] == "pd_gravity_tuned"
+
+
+def test_an_episodes_table_with_a_key_inside_another_is_refused():
+    from fjmj.scenario import ScenarioError, loads
+
+    text = _short("paper_down").split("[episodes]")[0] + (
+        '[episodes]\nsample = { "robot.stiffness" = "scale(0.9, 1.1)", '
+        '"robot.stiffness.0" = "scale(0.9, 1.1)" }\n')
+    with pytest.raises(ScenarioError) as err:
+        loads(text, file="x.toml")
+    assert str(err.value) == ("x.toml: episodes.sample.robot.stiffness.0: expected a key "
+                              "outside robot.stiffness, which varies too (one would hide the "
+                              "other)")

@@ -590,6 +590,12 @@ def _episodes(table: _Table) -> EpisodesConfig:
         pairs.append((key, text))
     sample.finish()
     table.finish()
+    keys = [key for key, _ in pairs]
+    for key in keys:
+        outer = next((k for k in keys if key.startswith(k + ".")), None)
+        if outer is not None:
+            raise sample.error(key, f"a key outside {outer}, which varies too (one would hide "
+                                    "the other)")
     return EpisodesConfig(count=count, samples=tuple(pairs))
 
 
