@@ -191,3 +191,55 @@ def test_a_folder_with_other_files_is_refused_untouched(tmp_path, capsys):
         "write; choose a new or empty folder, or an earlier run's\n")
     assert (out / "summary.json").read_text() == "{}"
     assert (out / "figures" / "notes.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize(("verb", "layout"), [("bench", "BENCH"), ("sweep", "SWEEP")])
+def test_bench_and_sweep_own_their_folders(tmp_path, capsys, verb, layout):
+    """Like fjmj run's: a folder in use exits 2 naming the holder, a folder holding a file the
+    verb does not write is refused, a run folder is refused, and a fresh start removes the
+    earlier outputs (a bench's run folders too) while a bench's --resume keeps them."""
+    from fjmj import outdir
+
+    suite = tmp_path / "suite"
+    suite.mkdir()
+    (suite / "short.toml").write_text(
+        (ROOT / "scenarios" / "suite" / "paper_down.toml").read_text()
+        .replace("duration = 20.0", "duration = 0.05").replace("settle = 5.0", "settle = 0.01"))
+    out = tmp_path / "out"
+    args = (["bench", "--suite", str(suite), "--controllers", "pd_gravity", "--episodes", "2"]
+            if verb == "bench" else
+            ["sweep", str(suite / "short.toml"), "--sample", "robot.stiffness=scale(0.9,1.1)",
+             "--runs", "2", "--controllers", "pd_gravity"])
+    args += ["--quiet", "--out", str(out)]
+    with outdir.claim(out, getattr(outdir, layout)):
+        proc = subprocess.run([sys.executable, "-m", "fjmj.cli", *args], env=_env(),
+                              capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert re.fullmatch(rf"fjmj {verb}: error: --out {re.escape(str(out))}: in use by another "
+                        rf"fjmj {verb} \(pid {os.getpid()}, started [0-9T:-]+\); wait for it "
+                        r"or choose another --out\n", proc.stderr), proc.stderr
+    assert cli.main(args) == 0
+    capsys.readouterr()
+    stale = out / "runs" / "gone" / "summary.json" if verb == "bench" else \
+        out / "plots" / "gone.png"
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_text("{}")
+    if verb == "bench":  # resuming keeps what is there (a sweep redraws every histogram)
+        assert cli.main([*args, "--resume"]) == 0
+        assert stale.exists()
+    assert cli.main(args) == 0  # a fresh start removes it
+    assert not stale.exists() and (out / "results.jsonl").exists()
+    (out / "notes.txt").write_text("mine")
+    assert cli.main(args) == 2
+    assert capsys.readouterr().err == (
+        f"fjmj {verb}: error: --out {out}: holds 'notes.txt', which fjmj {verb} does not "
+        f"write; choose a new or empty folder, or an earlier {verb}'s\n")
+    assert (out / "notes.txt").read_text() == "mine"
+    run_folder = tmp_path / "run"
+    assert cli.main(["run", str(suite / "short.toml"), "--out", str(run_folder), *MCAP_ONLY,
+                     "--set", "controller.kind='pd_gravity'"]) == 0
+    capsys.readouterr()
+    assert cli.main([*args[:-1], str(run_folder)]) == 2
+    assert "holds 'run.mcap', which" in capsys.readouterr().err
+    assert cli.main(["run", str(suite / "short.toml"), "--out", str(out), *MCAP_ONLY]) == 2
+    assert "which fjmj run does not write" in capsys.readouterr().err

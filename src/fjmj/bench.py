@@ -172,11 +172,6 @@ def _check_centres(spec, text: str, first: list) -> None:
 
 # --- running ---------------------------------------------------------------------------------
 
-#: What a bench folder holds besides the run folders (cleared before a fresh bench).
-OUTPUTS = ("results.jsonl", "results.csv", "results.parquet", "results.json",
-           "leaderboard.md", "leaderboard.html")
-
-
 @dataclass
 class BenchResult:
     """What a bench did.
@@ -194,24 +189,33 @@ class BenchResult:
     steps: int
 
 
-def run_bench(bench: Plan, *, out: Path, jobs: int = 1, executor: str = "local",
-              address: str | None = None, resume: bool = False, quiet: bool = True,
-              on_row=None) -> BenchResult:
-    """Run a plan through sweep's executors and journal (OUT/results.jsonl).
+def check_executor(jobs: int, executor: str, address: str | None) -> None:
+    """Refuse a bad --jobs, executor or Ray address before anything runs.
 
     Raises:
-        UserError: a bad executor or --jobs, or (with `resume`) another bench's journal.
+        UserError: one line saying what is wrong.
     """
     from fjmj.sweep.executors import preflight
-    from fjmj.sweep.journal import run_journaled
 
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise BenchError(f"--jobs: expected a whole number >= 1, got {jobs}")
     preflight(executor, address)
+
+
+def run_bench(bench: Plan, *, out: Path, jobs: int = 1, executor: str = "local",
+              address: str | None = None, resume: bool = False, quiet: bool = True,
+              on_row=None) -> BenchResult:
+    """Run a plan through sweep's executors and journal (OUT/results.jsonl). ``fjmj bench``
+    claims the folder first (`fjmj.outdir.claim` with `fjmj.outdir.BENCH`: locked, an earlier
+    bench's outputs removed unless it resumes, a foreign file refused).
+
+    Raises:
+        UserError: a bad executor or --jobs, or (with `resume`) another bench's journal.
+    """
+    from fjmj.sweep.journal import run_journaled
+
+    check_executor(jobs, executor, address)
     out.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        for name in OUTPUTS:
-            (out / name).unlink(missing_ok=True)
     ran = run_journaled(bench.jobs, out=out, fp=bench.fingerprint, resume=resume,
                         executor=executor, workers=jobs, address=address, quiet=quiet,
                         what="bench", on_row=on_row)

@@ -260,7 +260,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run the suite × entries × episodes and write the leaderboard."""
     import shlex
 
-    from fjmj import bench, data
+    from fjmj import bench, data, outdir
 
     files = bench.suite_files(args.suite)  # the shipped suite when None
     gains = None if args.gains is None else (data.TUNED if args.gains == "" else args.gains)
@@ -271,18 +271,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     planned = bench.plan(files, chosen, episodes=args.episodes, seed=args.seed, out=out,
                          record=args.record)
-    result = bench.run_bench(planned, out=out, jobs=args.jobs, executor=args.executor,
-                             address=args.address, resume=args.resume, quiet=args.quiet)
-    if result.interrupted:
-        again = shlex.join(["fjmj", *args.argv] + ([] if args.resume else ["--resume"]))
-        print(f"fjmj bench: interrupted after {len(result.rows)} of {len(planned.jobs)} runs "
-              f"(kept in {out / 'results.jsonl'}); nothing was ranked; `{again}` runs the "
-              "rest", file=sys.stderr)
-        return 130
-    earlier = Path(args.against) if args.against else None
-    notes = bench.compare_with(earlier, result.rows) if earlier and earlier.is_file() else []
-    paths = bench.write_outputs(result, out, suite=bench.suite_label(args.suite),
-                                command=args.command_line or "fjmj bench")
+    bench.check_executor(args.jobs, args.executor, args.address)
+    with outdir.claim(out, outdir.BENCH, keep=args.resume):  # after every check
+        result = bench.run_bench(planned, out=out, jobs=args.jobs, executor=args.executor,
+                                 address=args.address, resume=args.resume, quiet=args.quiet)
+        if result.interrupted:
+            again = shlex.join(["fjmj", *args.argv] + ([] if args.resume else ["--resume"]))
+            print(f"fjmj bench: interrupted after {len(result.rows)} of {len(planned.jobs)} "
+                  f"runs (kept in {out / 'results.jsonl'}); nothing was ranked; `{again}` "
+                  "runs the rest", file=sys.stderr)
+            return 130
+        earlier = Path(args.against) if args.against else None
+        notes = bench.compare_with(earlier, result.rows) if earlier and earlier.is_file() \
+            else []
+        paths = bench.write_outputs(result, out, suite=bench.suite_label(args.suite),
+                                    command=args.command_line or "fjmj bench")
     print(f"{len(result.rows)} runs; wrote {paths['leaderboard']}, {paths['html'].name}, "
           f"{paths['csv'].name}, {paths['parquet'].name}, {paths['json'].name} and "
           f"{out / 'leaderboard'}/*.png")

@@ -1,4 +1,5 @@
-"""The output folder of one ``fjmj run``: checked, locked against a second run, emptied first.
+"""The output folder of one ``fjmj run``, ``fjmj bench`` or ``fjmj sweep``: checked, locked
+against a second one, emptied first.
 
 `claim` checks ``--out`` before anything runs (a file, a path under a file or a folder that
 cannot be written is a one-line `OutputError`), takes an exclusive lock on it (``flock`` on
@@ -7,7 +8,8 @@ the holder dies, even by SIGKILL, so a stale lock file never blocks a run) and r
 earlier run's outputs, summary.json first, so that no file of that run survives, nor passes for
 this one if it fails. The run then writes its files there, each under a temporary name renamed
 into place, and summary.json last: a folder with summary.json is one complete run. A folder
-that holds anything fjmj run does not write is refused rather than emptied.
+that holds anything its verb does not write (its `Layout`) is refused rather than emptied; a
+bench or sweep that resumes keeps what is there.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import shutil
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from fjmj.errors import UserError
@@ -27,6 +30,33 @@ from fjmj.errors import UserError
 #: The files a run writes into its folder, summary.json first (the order they are removed in).
 OUTPUTS = ("summary.json", "run.mcap", "run.rrd", "run.mcap.partial", "run.rrd.partial")
 FIGURES = "figures"  # the folder of the run's PNGs
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What one verb writes into its output folder.
+
+    Attributes:
+        verb: the command, as messages name it ("fjmj run").
+        files: the files, in the order they are removed (the one that marks a complete
+            output first).
+        pngs: folders holding only the verb's PNGs (emptied on a fresh start).
+        trees: folders the verb fills as it likes (the run folders of a bench; removed on a
+            fresh start).
+    """
+
+    verb: str
+    files: tuple[str, ...]
+    pngs: tuple[str, ...] = ()
+    trees: tuple[str, ...] = ()
+
+
+RUN = Layout("fjmj run", OUTPUTS, pngs=(FIGURES,))
+BENCH = Layout("fjmj bench", ("leaderboard.md", "leaderboard.html", "results.json",
+                              "results.csv", "results.parquet", "results.jsonl"),
+               pngs=("leaderboard",), trees=("runs",))
+SWEEP = Layout("fjmj sweep", ("sweep.md", "results.csv", "results.parquet", "results.jsonl"),
+               pngs=("plots",))
 
 
 class OutputError(UserError, ValueError):
@@ -64,27 +94,39 @@ def check(out: str | Path) -> None:
                           "where its lock file goes")
 
 
-def _foreign(out: Path) -> str | None:
-    """The first entry of `out` that fjmj run does not write (None: there is none)."""
+def _temporary(name: str, layout: Layout) -> bool:
+    """Whether `name` is a temporary file of one of the layout's files (``.<file>.*.tmp``,
+    left by a writer that was killed)."""
+    return name.endswith(".tmp") and any(name.startswith(f".{f}.") for f in layout.files)
+
+
+def _foreign(out: Path, layout: Layout = RUN) -> str | None:
+    """The first entry of `out` that the layout's verb does not write (None: there is none)."""
     for entry in sorted(out.iterdir()):
         name = entry.name
-        if name == FIGURES and entry.is_dir() and not entry.is_symlink():
+        real_dir = entry.is_dir() and not entry.is_symlink()
+        if name in layout.pngs and real_dir:
             for fig in sorted(entry.iterdir()):
-                if fig.suffix != ".png" or not fig.is_file():
-                    return f"{FIGURES}/{fig.name}"
-        elif not ((name in OUTPUTS or (name.startswith(".summary.json.")
-                                       and name.endswith(".tmp"))) and entry.is_file()):
+                if not (fig.is_file() and (fig.suffix == ".png" or fig.name.endswith(".tmp.png")
+                                           or fig.name.endswith(".png.tmp"))):
+                    return f"{name}/{fig.name}"
+        elif name in layout.trees and real_dir:
+            continue
+        elif not ((name in layout.files or _temporary(name, layout)) and entry.is_file()):
             return name
     return None
 
 
-def clear(out: Path) -> None:
-    """Remove the outputs of an earlier run from `out` (summary.json first)."""
-    for name in OUTPUTS:
+def clear(out: Path, layout: Layout = RUN) -> None:
+    """Remove the outputs of an earlier run of the layout's verb from `out` (the file that
+    marks a complete output first)."""
+    for name in layout.files:
         (out / name).unlink(missing_ok=True)
-    for leftover in out.glob(".summary.json.*.tmp"):
-        leftover.unlink(missing_ok=True)
-    shutil.rmtree(out / FIGURES, ignore_errors=True)
+    for leftover in out.iterdir():
+        if _temporary(leftover.name, layout):
+            leftover.unlink(missing_ok=True)
+    for folder in (*layout.pngs, *layout.trees):
+        shutil.rmtree(out / folder, ignore_errors=True)
 
 
 def _holder(fd: int) -> str:
@@ -99,7 +141,7 @@ def _holder(fd: int) -> str:
     return "pid unknown"
 
 
-def _lock(out: Path, given: str | Path) -> int:
+def _lock(out: Path, given: str | Path, verb: str = "fjmj run") -> int:
     """An open descriptor of `out`'s lock file, locked by this process.
 
     Raises:
@@ -118,7 +160,7 @@ def _lock(out: Path, given: str | Path) -> int:
             holder = _holder(fd)
             os.close(fd)
             if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                raise OutputError(f"--out {given}: in use by another fjmj run ({holder}); wait "
+                raise OutputError(f"--out {given}: in use by another {verb} ({holder}); wait "
                                   "for it or choose another --out") from None
             raise OutputError(f"--out {given}: cannot lock {path} ({exc.strerror})") from None
         try:  # the holder before us may have removed the file as we opened it: start again
@@ -136,14 +178,19 @@ def _lock(out: Path, given: str | Path) -> int:
 
 
 @contextmanager
-def claim(out: str | Path) -> Iterator[Path]:
+def claim(out: str | Path, layout: Layout = RUN, *, keep: bool = False) -> Iterator[Path]:
     """Check `out`, lock it and remove an earlier run's outputs; yields the folder (created).
 
     The lock is held until the block ends; its file is then removed.
 
+    Args:
+        out: the folder.
+        layout: what its verb writes there.
+        keep: leave an earlier run's outputs in place (a bench or sweep that resumes).
+
     Raises:
         OutputError: see `check`; `out` is locked by another run; `out` holds files that
-            fjmj run does not write (it is not emptied then).
+            the verb does not write (it is not emptied then).
     """
     check(out)
     given, path = out, _real(out)
@@ -151,14 +198,16 @@ def claim(out: str | Path) -> Iterator[Path]:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"--out {given}: cannot create {path.parent} ({exc.strerror})") from None
-    fd = _lock(path, given)
+    fd = _lock(path, given, layout.verb)
     try:
         if path.exists():
-            foreign = _foreign(path)
+            foreign = _foreign(path, layout)
             if foreign is not None:
-                raise OutputError(f"--out {given}: holds {foreign!r}, which fjmj run does not "
-                                  "write; choose a new or empty folder, or an earlier run's")
-            clear(path)
+                raise OutputError(f"--out {given}: holds {foreign!r}, which {layout.verb} does "
+                                  "not write; choose a new or empty folder, or an earlier "
+                                  f"{layout.verb.split()[-1]}'s")
+            if not keep:
+                clear(path, layout)
         try:
             path.mkdir(exist_ok=True)
         except OSError as exc:

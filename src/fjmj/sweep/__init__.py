@@ -54,15 +54,6 @@ class SweepResult:
     steps: int = 0
 
 
-def _clear(out: Path) -> None:
-    """Remove a previous sweep's files from `out` (no stale file survives a rerun)."""
-    for name in (JOURNAL, "results.csv", "results.parquet", "sweep.md"):
-        (out / name).unlink(missing_ok=True)
-    if (out / "plots").is_dir():
-        for png in (out / "plots").glob("*.png"):
-            png.unlink()
-
-
 def _kill_hook() -> dict[int, str]:
     """{run index: marker} from KILL_ENV, "K:PATH,K2:" (an empty PATH: kill every attempt)."""
     out = {}
@@ -147,19 +138,17 @@ def run_sweep(spec: SweepSpec, *, out: str | Path | None = None, jobs: int = 1,
     fp = fingerprint(spec, text)
     name = Path(spec.scenario).stem
     out = Path(out) if out is not None else Path("runs") / "sweep" / name
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SweepError(f"--out {out}: cannot create: {exc.strerror}") from None
-    if not resume:
-        _clear(out)
-    ran = run_journaled(todo, out=out, fp=fp, resume=resume, executor=executor, workers=jobs,
-                        address=address, quiet=quiet, on_row=on_row)
-    rows, interrupted = ran.rows, ran.interrupted
-    if header is None:
-        header = [f"Scenario `{spec.scenario}`."]
-    header = [*header, "", *_describe(spec, fp)]
-    paths = stats.write_outputs(rows, out, title=name, total=total, header=header, plots=plots)
+    from fjmj import outdir
+
+    with outdir.claim(out, outdir.SWEEP, keep=resume):  # an earlier sweep's outputs go
+        ran = run_journaled(todo, out=out, fp=fp, resume=resume, executor=executor,
+                            workers=jobs, address=address, quiet=quiet, on_row=on_row)
+        rows, interrupted = ran.rows, ran.interrupted
+        if header is None:
+            header = [f"Scenario `{spec.scenario}`."]
+        header = [*header, "", *_describe(spec, fp)]
+        paths = stats.write_outputs(rows, out, title=name, total=total, header=header,
+                                    plots=plots)
     paths["journal"] = out / JOURNAL
     return SweepResult(rows=rows, total=total, out=out, fingerprint=fp,
                        interrupted=interrupted, paths=paths, steps=ran.steps)
