@@ -3,7 +3,12 @@ leaderboard's tables and ranks, the single-run table, bad input."""
 
 import csv
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -211,3 +216,54 @@ def test_an_episodes_table_with_a_key_inside_another_is_refused():
     assert str(err.value) == ("x.toml: episodes.sample.robot.stiffness.0: expected a key "
                               "outside robot.stiffness, which varies too (one would hide the "
                               "other)")
+
+
+@pytest.mark.parametrize("verb", ["bench", "sweep"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_bench_and_sweep_at_once_ranking_nothing(tmp_path, verb, sig):
+    """SIGINT or SIGTERM while runs are in flight: exit 128 + the signal within 2 s, no worker
+    left after 5 s, every journal row a whole finished run, and no table ranks a cut run."""
+    out = tmp_path / "out"
+    scenario = SUITE / "paper_down.toml"
+    args = (["bench", "--controllers", "paper,pd_gravity", "--episodes", "5"] if verb == "bench"
+            else ["sweep", str(scenario), "--sample", "robot.stiffness=scale(0.9,1.1)",
+                  "--runs", "40", "--controllers", "paper,pd_gravity"])
+    proc = subprocess.Popen([sys.executable, "-m", "fjmj.cli", *args, "--jobs", "2", "--quiet",
+                             "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, "MUJOCO_GL": "disable"})
+    journal = out / "results.jsonl"
+    deadline = time.monotonic() + 120
+    while not (journal.exists() and journal.read_text().count("\n") >= 3):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert time.monotonic() - sent < 2.0
+    assert proc.returncode == 128 + sig, err
+    rows = [json.loads(line) for line in journal.read_text().splitlines()]
+    assert 3 <= len(rows) < 200  # finished runs only: none cut short, none "interrupted"
+    assert {r["status"] for r in rows} <= {"completed", "constraint_violated", "diverged"}
+    assert "--resume" in err.strip().splitlines()[-1]
+    if verb == "bench":
+        assert not (out / "leaderboard.md").exists() and not (out / "results.csv").exists()
+    else:  # a sweep's tables say they are partial
+        assert "**Partial**" in (out / "sweep.md").read_text()
+    deadline = time.monotonic() + 5
+    while _children_of(proc.pid):
+        assert time.monotonic() < deadline, "a worker outlived its bench or sweep"
+        time.sleep(0.1)
+
+
+def _children_of(pid: int) -> list[int]:
+    """Live processes whose session is `pid`'s (the workers it started), from /proc."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[3]) == pid and fields[0] != "Z":  # field 6 of stat: the session id
+            out.append(int(stat.parent.name))
+    return out

@@ -181,12 +181,14 @@ class BenchResult:
         rows: one per run (the journal's and this call's), by run index.
         interrupted: True when Ctrl-C or SIGTERM stopped it (no leaderboard is written then).
         steps: control steps this call simulated.
+        signum: the signal that stopped it, or None.
     """
 
     plan: Plan
     rows: list[dict]
     interrupted: bool
     steps: int
+    signum: int | None = None
 
 
 def check_executor(jobs: int, executor: str, address: str | None) -> None:
@@ -219,7 +221,8 @@ def run_bench(bench: Plan, *, out: Path, jobs: int = 1, executor: str = "local",
     ran = run_journaled(bench.jobs, out=out, fp=bench.fingerprint, resume=resume,
                         executor=executor, workers=jobs, address=address, quiet=quiet,
                         what="bench", on_row=on_row)
-    return BenchResult(plan=bench, rows=ran.rows, interrupted=ran.interrupted, steps=ran.steps)
+    return BenchResult(plan=bench, rows=ran.rows, interrupted=ran.interrupted, steps=ran.steps,
+                       signum=ran.signum)
 
 
 # --- the tables ------------------------------------------------------------------------------

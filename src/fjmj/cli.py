@@ -280,7 +280,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             print(f"fjmj bench: interrupted after {len(result.rows)} of {len(planned.jobs)} "
                   f"runs (kept in {out / 'results.jsonl'}); nothing was ranked; `{again}` "
                   "runs the rest", file=sys.stderr)
-            return 130
+            return 128 + (result.signum or 2)
         earlier = Path(args.against) if args.against else None
         notes = bench.compare_with(earlier, result.rows) if earlier and earlier.is_file() \
             else []

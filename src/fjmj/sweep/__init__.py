@@ -41,6 +41,7 @@ class SweepResult:
         out: its folder.
         fingerprint: hash of the scenario text and the sweep's arguments.
         interrupted: True when Ctrl-C or SIGTERM stopped it (the outputs are still written).
+        signum: the signal that stopped it, or None.
         paths: the files written ("csv", "parquet", "md", "journal").
         steps: control steps simulated by this call.
     """
@@ -52,6 +53,7 @@ class SweepResult:
     interrupted: bool = False
     paths: dict[str, Path] = field(default_factory=dict)
     steps: int = 0
+    signum: int | None = None
 
 
 def _kill_hook() -> dict[int, str]:
@@ -147,11 +149,13 @@ def run_sweep(spec: SweepSpec, *, out: str | Path | None = None, jobs: int = 1,
         if header is None:
             header = [f"Scenario `{spec.scenario}`."]
         header = [*header, "", *_describe(spec, fp)]
+        # Interrupted: the tables at once, the histograms (seconds of matplotlib) at the end.
         paths = stats.write_outputs(rows, out, title=name, total=total, header=header,
-                                    plots=plots)
+                                    plots=plots and not interrupted)
     paths["journal"] = out / JOURNAL
     return SweepResult(rows=rows, total=total, out=out, fingerprint=fp,
-                       interrupted=interrupted, paths=paths, steps=ran.steps)
+                       interrupted=interrupted, paths=paths, steps=ran.steps,
+                       signum=ran.signum)
 
 
 def _describe(spec: SweepSpec, fp: str) -> list[str]:
@@ -231,7 +235,8 @@ def command_line(args: argparse.Namespace, out: Path) -> str:
 
 
 def cmd_sweep(args: argparse.Namespace, *, on_row: Callable[[dict], None] | None = None) -> int:
-    """Run a sweep from parsed arguments: 0 when every run is done, 130 when interrupted."""
+    """Run a sweep from parsed arguments: 0 when every run is done, 128 + the signal's number
+    when SIGINT (130) or SIGTERM (143) stopped it."""
     spec = make_spec(args.scenario, grid=args.grid, sample=args.sample, runs=args.runs,
                      seed=args.seed, sets=args.set, controllers=args.controllers)
     out = Path(args.out) if args.out else Path("runs") / "sweep" / Path(args.scenario).stem
@@ -243,7 +248,7 @@ def cmd_sweep(args: argparse.Namespace, *, on_row: Callable[[dict], None] | None
         print(f"fjmj sweep: interrupted: {len(result.rows)} of {result.total} runs done, kept "
               f"in {result.paths['journal']}; resume with: {command} --resume",
               file=sys.stderr)
-        return 130
+        return 128 + (result.signum or 2)
     counts: dict[str, int] = {}
     for row in result.rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1

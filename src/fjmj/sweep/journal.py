@@ -32,12 +32,14 @@ class Journaled:
         interrupted: True when Ctrl-C or SIGTERM stopped it.
         steps: control steps simulated by this call.
         new: rows this call ran.
+        signum: the signal that stopped it (SIGINT for a KeyboardInterrupt), or None.
     """
 
     rows: list[dict]
     interrupted: bool
     steps: int
     new: int
+    signum: int | None = None
 
 
 def read_journal(path: Path, fp: str, what: str = "sweep") -> dict[int, dict]:
@@ -75,8 +77,14 @@ def read_journal(path: Path, fp: str, what: str = "sweep") -> dict[int, dict]:
     return rows
 
 
+class Stopped(KeyboardInterrupt):
+    """SIGTERM during `run_journaled`, raised where a KeyboardInterrupt would be."""
+
+    signum = signal.SIGTERM
+
+
 def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+    raise Stopped
 
 
 def run_journaled(todo: list[RunJob], *, out: Path, fp: str, resume: bool,
@@ -115,7 +123,7 @@ def run_journaled(todo: list[RunJob], *, out: Path, fp: str, resume: bool,
     bar = tqdm(total=len(done) + len(left), initial=len(done), unit=unit, disable=quiet,
                dynamic_ncols=True)
     start = time.perf_counter()
-    interrupted = False
+    interrupted, signum = False, None
     with open(journal, "a") as fh:
         def take(row: dict) -> None:
             fh.write(json.dumps(strict({"fingerprint": fp, **row}), allow_nan=False) + "\n")
@@ -133,11 +141,12 @@ def run_journaled(todo: list[RunJob], *, out: Path, fp: str, resume: bool,
             old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
         try:
             execute(left, executor=executor, workers=workers, address=address, on_row=take)
-        except KeyboardInterrupt:
-            interrupted = True
+        except KeyboardInterrupt as exc:
+            interrupted, signum = True, int(getattr(exc, "signum", signal.SIGINT))
         finally:
             bar.close()
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
     rows = sorted([*done.values(), *new], key=lambda r: r["run"])
-    return Journaled(rows=rows, interrupted=interrupted, steps=counted["steps"], new=len(new))
+    return Journaled(rows=rows, interrupted=interrupted, steps=counted["steps"], new=len(new),
+                     signum=signum)

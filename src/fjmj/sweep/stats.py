@@ -114,7 +114,7 @@ def markdown(rows: list[dict], *, title: str, total: int, header: list[str],
     lines = [f"# Sweep: {title}", "", *header, "",
              f"Runs in this file: {len(rows)} of {total}."
              + ("" if len(rows) == total else " **Partial**: the sweep was interrupted; "
-                "`--resume` runs the rest."), "",
+                "`--resume` runs the rest and draws the histograms."), "",
              "Rates come with 95 % Wilson score intervals; metric statistics leave out missing "
              "values (counted in *missing*); std is the sample standard deviation; quantiles "
              "interpolate linearly.", ""]
