@@ -267,3 +267,29 @@ def _children_of(pid: int) -> list[int]:
         if int(fields[3]) == pid and fields[0] != "Z":  # field 6 of stat: the session id
             out.append(int(stat.parent.name))
     return out
+
+
+@pytest.mark.parametrize("verb", ["bench", "sweep"])
+def test_workers_die_with_a_killed_bench_or_sweep(tmp_path, verb):
+    """SIGKILL, which no handler sees: the kernel ends the pool's workers (PR_SET_PDEATHSIG)
+    and multiprocessing's resource tracker follows; nothing of the session lives 5 s on."""
+    out = tmp_path / "out"
+    args = (["bench", "--controllers", "paper,pd_gravity", "--episodes", "5"] if verb == "bench"
+            else ["sweep", str(SUITE / "paper_down.toml"), "--sample",
+                  "robot.stiffness=scale(0.9,1.1)", "--runs", "40"])
+    proc = subprocess.Popen([sys.executable, "-m", "fjmj.cli", *args, "--jobs", "2", "--quiet",
+                             "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True,
+                            env={**os.environ, "MUJOCO_GL": "disable"})
+    journal = out / "results.jsonl"
+    deadline = time.monotonic() + 120
+    while not (journal.exists() and journal.read_text().count("\n") >= 2):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    assert len(_children_of(proc.pid)) >= 3  # fjmj, two workers (and the resource tracker)
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 5
+    while _children_of(proc.pid):
+        assert time.monotonic() < deadline, f"left running: {_children_of(proc.pid)}"
+        time.sleep(0.1)

@@ -124,3 +124,22 @@ def defer() -> Stop | None:
     if _active is not None:
         _active.deferred = True
     return _active
+
+
+def die_with_parent(parent: int, sig: int = signal.SIGTERM) -> None:
+    """In a child process (Linux): have the kernel send it `sig` when its parent dies, even
+    by SIGKILL, which no handler sees; exit at once if `parent` (the pid it was started by)
+    is already gone. Elsewhere, nothing."""
+    import ctypes
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return
+    prctl(1, int(sig))  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before that took effect
+        os._exit(1)

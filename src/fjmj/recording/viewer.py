@@ -9,7 +9,7 @@ gets SIGTERM when fjmj dies by SIGKILL, which fjmj itself cannot handle.
 from __future__ import annotations
 
 import contextlib
-import ctypes
+import functools
 import importlib.util
 import json
 import os
@@ -23,6 +23,7 @@ import threading
 import time
 from pathlib import Path
 
+from fjmj import interrupts
 from fjmj.errors import UserError, one_line
 from fjmj.params import RobotParams
 from fjmj.recording.mcap_reader import Recording, RecordingError, load
@@ -286,22 +287,9 @@ def stop_group(proc: subprocess.Popen, *, grace: float = 3.0) -> None:
 
 
 def _die_with_fjmj():
-    """A preexec function (Linux): the child gets SIGTERM when fjmj dies, even by SIGKILL,
-    which no handler sees; None elsewhere."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
+    """A preexec function (Linux): the child gets SIGTERM when fjmj dies, even by SIGKILL."""
     parent = os.getpid()
-
-    def preexec() -> None:
-        prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
-        if os.getppid() != parent:  # fjmj died before that took effect
-            os._exit(1)
-
-    return preexec
+    return functools.partial(interrupts.die_with_parent, parent)
 
 
 def _listening(port: int) -> bool:

@@ -234,9 +234,13 @@ def _import_ray():
 
 # --- local processes -------------------------------------------------------------------------
 
-def _init_worker() -> None:
-    """Pool workers leave Ctrl-C to the main process, which stops them."""
+def _init_worker(parent: int) -> None:
+    """Pool workers leave Ctrl-C to the main process, which stops them, and die with it
+    (even when it is killed by SIGKILL)."""
+    from fjmj.interrupts import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
 
 
 def _pool_run(job: RunJob) -> dict:
@@ -247,7 +251,7 @@ def _new_pool(workers: int) -> ProcessPoolExecutor:
     import multiprocessing as mp
 
     return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                               initializer=_init_worker)
+                               initializer=_init_worker, initargs=(os.getpid(),))
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
