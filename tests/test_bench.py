@@ -195,6 +195,28 @@ def test_bad_bench_input_is_one_line_and_exit_2(tmp_path, capsys, mini_suite):
     assert err.count("\n") == 1 and "reference.amplitud" in err
 
 
+def test_jobs_are_capped_at_the_cores_unless_oversubscribed(tmp_path, capsys, mini_suite):
+    from fjmj.sweep.executors import available_cores, capped_jobs
+
+    cores = available_cores()
+    assert capped_jobs(cores) == (cores, "")
+    assert capped_jobs(cores + 998) == (cores, f"--jobs {cores + 998}: capped at the {cores} "
+                                               "cores available (--oversubscribe starts them "
+                                               "all)")
+    assert capped_jobs(cores + 998, oversubscribe=True) == (cores + 998, "")
+    assert capped_jobs(cores + 998, executor="ray", address="10.0.0.1:6379") == \
+        (cores + 998, "")  # a cluster brings its own CPUs
+    assert cli.main(["bench", "--suite", str(mini_suite), "--controllers", "paper",
+                     "--episodes", "1", "--jobs", "1000", "--quiet",
+                     "--out", str(tmp_path / "o")]) == 0
+    assert f"fjmj bench: warning: --jobs 1000: capped at the {cores} cores" in \
+        capsys.readouterr().err
+    assert cli.main(["bench", "--episodes", "100000", "--quiet", "--out",
+                     str(tmp_path / "o2")]) == 2
+    assert capsys.readouterr().err == ("fjmj bench: error: --episodes: expected a whole number "
+                                       "in 1..10000, got 100000\n")
+
+
 def test_gains_files_become_tuned_entries(tmp_path):
     (tmp_path / "pd_gravity.toml").write_text(
         '[tuning]\nentry = "pd_gravity"\nbudget = 60\n\n[controller]\nkind = "pd_gravity"\n'

@@ -192,6 +192,9 @@ def test_a_killed_worker_is_retried_and_a_run_that_always_kills_it_fails(referen
     (["--grid", "controller.H=2,0.5"], "controller.H: expected a number > 1, got 0.5"),
     (["--grid", "controller.H=2", "--runs", "-1"], "--runs: expected a whole number >= 1, got -1"),
     (["--grid", "controller.H=2", "--runs", "0"], "--runs: expected a whole number >= 1, got 0"),
+    (["--grid", "controller.H=2,3", "--runs", "99999999999999999999"],
+     "--runs: a sweep runs at most 1000000 runs; this one would run 199999999999999999998 "
+     "(grid points × runs × controllers)"),
     (["--grid", "controller.H=2", "--jobs", "0"], "--jobs: expected a whole number >= 1, got 0"),
     ([], "nothing to sweep: give --grid KEY=v1,v2,... or --sample KEY=DIST"),
     (["--grid", "controller.H=2", "--grid", "controller.H=3"],

@@ -117,20 +117,26 @@ def plan(files: list[Path], chosen: list[Entry], *, episodes: int | None = None,
         ScenarioError: a file, or an entry's table on it, that the loader rejects (the centre
             of every distribution is loaded too, before anything runs).
     """
-    from fjmj.scenario import load_scenario, loads
-    from fjmj.sweep.spec import RunJob, SweepSpec, parse_sample
+    from fjmj.scenario import MAX_EPISODES, load_scenario, loads
+    from fjmj.sweep.spec import MAX_RUNS, RunJob, SweepSpec, parse_sample
     from fjmj.sweep.spec import plan as plan_sweep
 
-    if episodes is not None and episodes < 1:
-        raise BenchError(f"--episodes: expected a whole number >= 1, got {episodes}")
+    if episodes is not None and not 1 <= episodes <= MAX_EPISODES:
+        raise BenchError(f"--episodes: expected a whole number in 1..{MAX_EPISODES}, got "
+                         f"{episodes}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise BenchError(f"--seed: expected a whole number >= 0, got {seed}")
     nominal = episodes == 1
     jobs: list[RunJob] = []
     scenarios, counts, texts = {}, {}, []
+    planned = 0
     for path in files:
         text = path.read_text(encoding="utf-8")
         scen = load_scenario(path)
+        planned += (episodes or scen.episodes.count) * len(chosen)
+        if planned > MAX_RUNS:
+            raise BenchError(f"--episodes: a bench runs at most {MAX_RUNS} runs; this one "
+                             f"would run more (scenarios × entries × episodes)")
         for e in chosen:  # every entry must load on every scenario before anything runs
             loads(text, file=str(path), controller=e.table, plugin=e.plugin)
         name = scen.name

@@ -272,6 +272,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     planned = bench.plan(files, chosen, episodes=args.episodes, seed=args.seed, out=out,
                          record=args.record)
     bench.check_executor(args.jobs, args.executor, args.address)
+    args.jobs = _capped_jobs("bench", args)
     with outdir.claim(out, outdir.BENCH, keep=args.resume):  # after every check
         result = bench.run_bench(planned, out=out, jobs=args.jobs, executor=args.executor,
                                  address=args.address, resume=args.resume, quiet=args.quiet)
@@ -315,6 +316,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
         raise UserError(f"--tuning-set {folder}: no scenario files (*.toml) in it")
     for entry in chosen:  # every space, before anything runs
         tune.space_of(entry)
+    if isinstance(args.jobs, bool) or args.jobs < 1:
+        raise UserError(f"--jobs: expected a whole number >= 1, got {args.jobs}")
+    args.jobs = _capped_jobs("tune", args)
     out = Path(args.out)
     results = []
     command = args.command_line or shlex.join(["fjmj", *args.argv])
@@ -348,6 +352,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
                                    csv_dir=csv_dir.name))
     print(f"wrote {report} and {csv_dir}/*.csv")
     return 0
+
+
+def _capped_jobs(verb: str, args: argparse.Namespace) -> int:
+    """--jobs, at most the cores here unless --oversubscribe (a warning line says so)."""
+    from fjmj.sweep.executors import capped_jobs
+
+    jobs, note = capped_jobs(args.jobs, oversubscribe=args.oversubscribe,
+                             executor=getattr(args, "executor", "local"),
+                             address=getattr(args, "address", None))
+    _warn(verb, note)
+    return jobs
 
 
 def _warn(verb: str, note: str) -> None:
@@ -514,6 +529,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                        "on it)")
     p.add_argument("--executor", default="local", choices=["local", "ray"],
                    help="where runs execute (as fjmj sweep)")
+    p.add_argument("--oversubscribe", action="store_true",
+                   help="start --jobs processes even beyond the cores available")
     p.add_argument("--address", default=None, help="a Ray cluster to join (--executor ray)")
     p.add_argument("--resume", action="store_true",
                    help="keep the runs of OUT/results.jsonl and run only the missing ones")
@@ -536,6 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Optuna's sampler (grid: floor(N^(1/d)) points per dimension)")
     p.add_argument("--seed", type=int, default=0, help="the sampler's and the episodes' seed")
     p.add_argument("--jobs", type=int, default=1, help="processes for each trial's episodes")
+    p.add_argument("--oversubscribe", action="store_true",
+                   help="start --jobs processes even beyond the cores available")
     p.add_argument("--storage", default=None, metavar="URL",
                    help="an Optuna storage, e.g. sqlite:///tune.db: resumes a study")
     p.add_argument("--tuning-set", default=None, metavar="DIR",

@@ -208,6 +208,26 @@ def execute(jobs: list[RunJob], *, executor: str = "local", workers: int = 1,
             run_local(jobs, workers=workers, on_row=on_row, pool=own)
 
 
+def available_cores() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def capped_jobs(jobs: int, *, oversubscribe: bool = False, executor: str = "local",
+                address: str | None = None) -> tuple[int, str]:
+    """(the processes to start, a note: "" when `jobs` stands): at most the cores here, for a
+    local pool or a local Ray (each process is an interpreter of about 170 MB), unless
+    `oversubscribe`; a Ray cluster at `address` brings its own CPUs."""
+    cores = available_cores()
+    if oversubscribe or jobs <= cores or (executor == "ray" and address is not None):
+        return jobs, ""
+    return cores, (f"--jobs {jobs}: capped at the {cores} cores available (--oversubscribe "
+                   "starts them all)")
+
+
 def preflight(executor: str, address: str | None) -> None:
     """Check the executor before anything runs: its name, Ray installed, the address answers.
 

@@ -47,6 +47,9 @@ from fjmj.errors import UserError
 
 #: Bumped when the meaning of a fingerprinted argument changes.
 FORMAT = 1
+#: Most runs one sweep (or bench) plans: each is a few hundred bytes of plan before it runs, and
+#: at a few runs a second on 2 cores a million is days of work.
+MAX_RUNS = 1_000_000
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")
 
 
@@ -250,6 +253,10 @@ def make_spec(scenario: str, *, grid: list[str] = (), sample: list[str] = (),
         names = tuple(c.strip() for c in items if c.strip())
         if not names:
             raise SweepError("--controllers: expected a,b,... (controller names)")
+    total = math.prod(len(g.values) for g in grids) * runs * len(names or (None,))
+    if total > MAX_RUNS:
+        raise SweepError(f"--runs: a sweep runs at most {MAX_RUNS} runs; this one would run "
+                         f"{total} (grid points × runs × controllers)")
     return SweepSpec(scenario=str(scenario), grids=grids, samples=samples, runs=runs,
                      seed=seed, sets=tuple(sets), controllers=names)
 
