@@ -316,3 +316,71 @@ def test_a_finite_scenario_still_loads_unchanged():
     scen = load_scenario(SCEN)
     assert scen.params.n == 2 and scen.run.duration == 20.0
     np.testing.assert_array_equal(scen.params.mass, [1.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """A 0.2 s run's folder (run.mcap, run.rrd) to recover and view."""
+    out = tmp_path_factory.mktemp("run")
+    assert cli.main(["run", str(SCEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2",
+                     "--set", "record.outputs=['mcap', 'rrd']"]) == 0
+    return out
+
+
+def _nodes(folder: Path) -> dict[str, Path]:
+    """A character device (made as /dev/null is, with mknod: tests run as root, as CI does),
+    a FIFO and a symbolic link under `folder`, never the real /dev."""
+    import os
+    import stat
+
+    nodes = {"device": folder / "null", "FIFO": folder / "fifo",
+             "symbolic link": folder / "link"}
+    if os.geteuid() == 0:
+        os.mknod(nodes["device"], stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    else:
+        del nodes["device"]
+    os.mkfifo(nodes["FIFO"])
+    (folder / "target").write_text("kept")
+    nodes["symbolic link"].symlink_to(folder / "target")
+    return nodes
+
+
+def test_an_output_path_never_replaces_a_device_a_fifo_or_a_link(tmp_path, capsys, short_run):
+    import os
+    import stat
+
+    nodes = _nodes(tmp_path)
+    assert "device" in nodes or os.geteuid() != 0
+    for kind, node in nodes.items():
+        for flag, argv in (("-o", ["export-model", "-o", str(node)]),
+                           ("-o", ["recover", str(short_run / "run.mcap"), "-o", str(node)]),
+                           ("--save", ["view", str(short_run), "--save", str(node)])):
+            assert _error(capsys, argv) == (f"{flag} {node}: is a {kind}; expected a regular "
+                                            "file to write (it would be replaced)")
+    if "device" in nodes:
+        assert stat.S_ISCHR(os.lstat(nodes["device"]).st_mode)
+    assert stat.S_ISFIFO(os.lstat(nodes["FIFO"]).st_mode)
+    assert nodes["symbolic link"].is_symlink() and (tmp_path / "target").read_text() == "kept"
+
+
+def test_a_recovered_file_gets_the_usual_mode(tmp_path, short_run):
+    import os
+
+    from fjmj.errors import umask
+
+    out = tmp_path / "recovered.mcap"
+    assert cli.main(["recover", str(short_run / "run.mcap"), "-o", str(out)]) == 0
+    assert os.stat(out).st_mode & 0o777 == 0o666 & ~umask()  # not mkstemp's 0600
+
+
+def test_a_name_too_long_for_the_file_system_is_one_line(tmp_path, capsys, short_run):
+    long = tmp_path / ("x" * 300)
+    for flag, argv in (("--out", ["run", str(SCEN), "--out", str(long), "--quiet"]),
+                       ("--out", ["plot", str(short_run), "--out", str(long)]),
+                       ("--save", ["view", str(short_run), "--save", str(long)]),
+                       ("-o", ["recover", str(short_run / "run.mcap"), "-o", str(long)]),
+                       ("-o", ["export-model", "-o", str(long)]),
+                       ("--out", ["bench", "--episodes", "1", "--quiet", "--out", str(long)])):
+        err = _error(capsys, argv)
+        assert err.startswith(f"{flag} {str(long)[:40]}")
+        assert err.endswith(": a name of 300 bytes; the file system takes at most 255")

@@ -50,10 +50,10 @@ def _params_from_args(args: argparse.Namespace):
 def _write_output(flag: str, output: str, text: str) -> None:
     """Write `text` to the file `output` (named by `flag`) atomically, or a one-line UserError
     naming what is wrong with the path."""
-    from fjmj.errors import one_line
+    from fjmj.errors import check_name_length, check_output_path, one_line
     from fjmj.summary import write_text
 
-    path = Path(output)
+    path = check_name_length(output, flag)
     shown = f"{flag} {one_line(output, 120)}"
     if path.is_dir():
         raise UserError(f"{shown}: is a folder; expected a file name")
@@ -63,6 +63,7 @@ def _write_output(flag: str, output: str, text: str) -> None:
         why = f"{where} is a file, not a folder" if parent.exists() else \
             f"the folder {where} does not exist"
         raise UserError(f"{shown}: cannot write: {why}")
+    check_output_path(output, flag)  # a device, a FIFO or a link there is not replaced
     try:
         write_text(path, text)
     except OSError as exc:
@@ -154,9 +155,11 @@ def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) 
     from tqdm import tqdm
 
     from fjmj import deps, interrupts, metrics, outdir
+    from fjmj.errors import check_name_length
     from fjmj.recording.session import record_scenario
     from fjmj.summary import run_summary, write_json
 
+    check_name_length(out, "--out")
     _warn("run", deps.other_mujoco(Path(out) / "summary.json", f"the earlier run in {out}"))
     existed = Path(out).exists()
     with outdir.claim(out) as folder:

@@ -7,6 +7,10 @@ can hold a newline).
 
 from __future__ import annotations
 
+import os
+import stat
+from pathlib import Path
+
 #: Longest user error message, in characters (the project's rule for one-line errors).
 MAX_MESSAGE = 300
 
@@ -61,3 +65,67 @@ def brief(value: object, limit: int = MAX_VALUE) -> str:
         return text[: max(1, limit - len(tail))] + tail
     text = repr(value)
     return text if len(text) <= limit and text.isprintable() else one_line(text, limit)
+
+
+#: The longest name of one path component on Linux (NAME_MAX).
+NAME_MAX = 255
+
+
+def check_output_path(path: str | os.PathLike, flag: str = "", *,
+                      parent_must_exist: bool = True) -> Path:
+    """The file `path` as an output may be written to: a name that fits, in a folder that
+    exists, and either not there yet or a regular file. A device, a FIFO, a socket, a
+    symbolic link or a folder there is refused (writing to a temporary name and renaming it
+    into place would replace it with a file); so is a name too long for the file system.
+
+    Args:
+        path: the file to write.
+        flag: how the message names it ("-o", "--save").
+        parent_must_exist: refuse a folder that does not exist (the caller makes it if not).
+
+    Raises:
+        UserError: one line naming `flag`, the path and what is wrong.
+    """
+    given = check_name_length(path, flag)
+    shown = f"{flag} {one_line(str(path), 120)}".strip()
+    try:
+        mode = os.lstat(given).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:
+        raise UserError(f"{shown}: cannot use it ({exc.strerror})") from None
+    if mode is not None and not stat.S_ISREG(mode):
+        kind = ("a folder" if stat.S_ISDIR(mode) else "a symbolic link" if stat.S_ISLNK(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+                else "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "not a regular file")
+        raise UserError(f"{shown}: is {kind}; expected a regular file to write (it would be "
+                        "replaced)")
+    parent = given.parent if str(given.parent) else Path(".")
+    if parent_must_exist and not parent.is_dir():
+        why = "is not a folder" if parent.exists() else "does not exist"
+        raise UserError(f"{shown}: the folder {one_line(str(parent), 80)} {why}")
+    return given
+
+
+def check_name_length(path: str | os.PathLike, flag: str = "") -> Path:
+    """`path`, unless one of its names is longer than the file system takes (every call on
+    it would fail with ENAMETOOLONG).
+
+    Raises:
+        UserError: one line naming `flag`, the path and the name's length.
+    """
+    given = Path(path)
+    for part in given.parts:
+        if len(os.fsencode(part)) > NAME_MAX:
+            raise UserError(f"{flag} {one_line(str(path), 120)}: a name of "
+                            f"{len(os.fsencode(part))} bytes; the file system takes at most "
+                            f"{NAME_MAX}".strip())
+    return given
+
+
+def umask() -> int:
+    """This process's file mode creation mask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask

@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from fjmj.errors import UserError
+from fjmj.errors import UserError, check_name_length
 
 #: The files a run writes into its folder, summary.json first (the order they are removed in).
 OUTPUTS = ("summary.json", "run.mcap", "run.rrd", "run.mcap.partial", "run.rrd.partial")
@@ -79,6 +79,7 @@ def check(out: str | Path) -> None:
     Raises:
         OutputError: naming `out`, the offending path and what was expected.
     """
+    check_name_length(out, "--out")
     given, path = out, Path(os.path.abspath(out))
     if path.exists() and not path.is_dir():
         raise OutputError(f"--out {given}: is a file; expected a folder for the run's outputs")

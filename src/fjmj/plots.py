@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from fjmj.errors import check_name_length
 from fjmj.recording.columns import PAPER_DIAGNOSTICS, diagnostic_series
 from fjmj.runner import RunResult, Status
 
@@ -139,7 +140,8 @@ def plot_recording(source, outdir: str | Path | None = None, *,
 
     rec = source if isinstance(source, Recording) else load(find_mcap(source),
                                                             allow_damaged=allow_damaged)
-    out = Path(outdir) if outdir is not None else rec.path.parent / "figures"
+    out = check_name_length(outdir, "--out") if outdir is not None else \
+        rec.path.parent / "figures"
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: not a folder (the figures go into a folder)")
     try:

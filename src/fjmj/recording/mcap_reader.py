@@ -49,7 +49,7 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
-from fjmj.errors import UserError
+from fjmj.errors import UserError, check_name_length, check_output_path, umask
 from fjmj.recording import columns
 from fjmj.recording.mcap_writer import (
     BLOCK_ENCODING,
@@ -638,8 +638,9 @@ def recover(src: str | Path, dst: str | Path) -> RecoverReport:
             a cut tail, not damage), or holds no complete block; or `dst` is the input, a
             folder, in a missing folder or unwritable.
     """
-    src, dst = Path(src), Path(dst)
+    src, dst = Path(src), check_name_length(dst, "-o")
     _check_output(dst)
+    check_output_path(dst, "-o")  # a device, a FIFO or a link there is not replaced
     if src.resolve() == dst.resolve():
         raise RecordingError(f"{dst}: the output must differ from the input")
     scan = _scan(src)
@@ -664,6 +665,7 @@ def recover(src: str | Path, dst: str | Path) -> RecoverReport:
         with os.fdopen(fd, "wb") as stream:
             _copy(scan, stream, src=src, steps=steps)
             stream.flush()
+            os.fchmod(stream.fileno(), 0o666 & ~umask())  # the usual mode, not mkstemp's 0600
             os.fsync(stream.fileno())
         again = load(tmp)
         if again.result.n_samples != steps:  # pragma: no cover - a bug in _copy

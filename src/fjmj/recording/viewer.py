@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from fjmj import interrupts
-from fjmj.errors import UserError, one_line
+from fjmj.errors import UserError, check_name_length, check_output_path, one_line
 from fjmj.params import RobotParams
 from fjmj.recording.mcap_reader import Recording, RecordingError, load
 from fjmj.recording.mcap_writer import PARTIAL_SUFFIX
@@ -103,10 +103,11 @@ def save_rrd(rrd: Path, target: str | Path) -> Path:
     Raises:
         UserError: `target` is a folder, lies under a file, or cannot be written.
     """
-    target = Path(target)
+    target = check_name_length(target, "--save")
     if target.is_dir():
         raise UserError(f"{target}: is a folder; give the .rrd file to write, e.g. "
                         f"{target / rrd.name}")
+    check_output_path(target, "--save", parent_must_exist=False)  # no device, FIFO or link
     if target.exists() and target.resolve() == rrd.resolve():
         return target
     above = target.parent
