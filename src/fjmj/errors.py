@@ -90,7 +90,7 @@ def check_output_path(path: str | os.PathLike, flag: str = "", *,
     shown = f"{flag} {one_line(str(path), 120)}".strip()
     try:
         mode = os.lstat(given).st_mode
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # nothing there (a caller checks above)
         mode = None
     except OSError as exc:
         raise UserError(f"{shown}: cannot use it ({exc.strerror})") from None
