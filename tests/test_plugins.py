@@ -183,3 +183,48 @@ def test_installed_is_cached_while_nothing_changes(monkeypatch):
     monkeypatch.setattr(plugins, "_installed_cache", None)
     first = plugins.installed()
     assert plugins.installed() == first and len(calls) == 1
+
+
+WRITER = '''
+import numpy as np
+
+
+class _Writes:
+    """Zero torque; at its 10th step it writes into the array named WHAT that it was given."""
+    def __init__(self, n, what):
+        self.n, self.what, self.calls = n, what, 0
+    def diagnostic_shapes(self):
+        return {}
+    def diagnostic_units(self):
+        return {}
+    def reset(self, t, y, ref, bounds):
+        pass
+    def __call__(self, t, y, ref, bounds, dt):
+        self.calls += 1
+        if self.calls == 10:
+            target = {"y": y, "ref": ref, "bounds": bounds.upper}[self.what]
+            target[...] = 1e9
+        return np.zeros(self.n), {}
+
+def y(params, model, gains):
+    return _Writes(params.n, "y")
+
+def ref(params, model, gains):
+    return _Writes(params.n, "ref")
+
+def bounds(params, model, gains):
+    return _Writes(params.n, "bounds")
+'''
+
+
+@pytest.mark.parametrize("what", ["y", "ref", "bounds"])
+@pytest.mark.parametrize("delay", [0, 2])
+def test_a_plugin_cannot_write_into_what_it_is_given(tmp_path, monkeypatch, what, delay):
+    """The measured state, the reference and the bounds reach a controller as read-only views:
+    writing into them raises instead of changing the recorded rows and metrics (issue 22)."""
+    (tmp_path / "writerplug.py").write_text(WRITER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    scen = load_scenario(SUITE_SCEN, plugin=f"writerplug:{what}",
+                         overrides=["run.duration=0.05", f"run.measurement_delay={delay}"])
+    with pytest.raises(ValueError, match="read-only"):
+        scen.simulate()

@@ -345,6 +345,13 @@ Observe = Callable[[int], tuple]
 Actuate = Callable[[int, object, dict], tuple | None]
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A view of `array` that cannot be written through (its rows neither)."""
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
     """The two halves of one control step of the numpy path, on the rows of `ctx.arrays`.
 
@@ -367,20 +374,24 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
     d_all, f_all, u_all, margin_all = arrays["d"], arrays["f_tip"], arrays["u"], arrays["margin"]
     bounds_all = [arrays[key] for key in _BOUND_KEYS]
     tip, d_signal, substeps = ctx.tip, ctx.d_signal, ctx.substeps
+    # What the controller is given are read-only views: a controller that writes into y,
+    # the reference or the bounds raises instead of changing the recorded rows.
+    y_seen, ref_seen = _read_only(y_all), _read_only(ref_all)
+    bounds_seen = [_read_only(b) for b in bounds_all]
 
     def observe(k: int) -> tuple:
         t = k * ctx.control_period
         x = plant.state()
         y = x if ideal else sensors.measure(x, noise[k])
-        ref = ref_all[k]
-        bounds = Bounds(*(b[k] for b in bounds_all))
+        ref = ref_seen[k]
+        bounds = Bounds(*(b[k] for b in bounds_seen))
         x_all[k] = x
         y_all[k] = y
         if tip:
             d_all[k] = d_signal[k] + kin.tip_forces_torque(plant.params, x[:n], f_all[k])
         else:
             d_all[k] = d_signal[k]
-        y_used = y_all[max(k - delay, 0)] if delay else y
+        y_used = y_seen[max(k - delay, 0)]
         if not np.all(np.isfinite(x)):
             return (Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1), \
                 y_used, ref, bounds
