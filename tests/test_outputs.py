@@ -104,8 +104,9 @@ def test_a_rerun_leaves_no_file_of_the_earlier_run(tmp_path, capsys):
 
 
 def test_a_failed_rerun_leaves_no_summary_of_the_earlier_run(tmp_path, monkeypatch, capsys):
-    """A rerun whose plug-in controller raises at step 1500 exits 1; the folder holds only
-    that run's recoverable run.mcap.partial (its first block), no summary.json."""
+    """A rerun whose plug-in controller raises at step 1500 exits 2 (issue 22: a plug-in's
+    error is the user's, one line); the folder holds that run's own files, finished as far as
+    the step that failed (1500 rows), and its summary.json: nothing of the earlier run."""
     (tmp_path / "lateplug.py").write_text(RAISES_LATER)
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "run"
@@ -113,12 +114,17 @@ def test_a_failed_rerun_leaves_no_summary_of_the_earlier_run(tmp_path, monkeypat
                      "--set", "run.duration=0.2"]) == 0
     capsys.readouterr()
     assert cli.main(["run", str(SCEN), "--out", str(out), *MCAP_ONLY, "--controller",
-                     "lateplug:make", "--set", "run.duration=2"]) == 1
+                     "lateplug:make", "--set", "run.duration=2"]) == 2
     err = capsys.readouterr().err
-    assert err == "fjmj run: internal error: RuntimeError: plug-in bug at step 1500\n"
-    assert os.listdir(out) == ["run.mcap.partial"]
-    rec = load(out / "run.mcap.partial")
-    assert not rec.complete and rec.result.n_samples == 1000
+    message = ("controller 'lateplug:make': __call__() raised RuntimeError: plug-in bug at "
+               "step 1500 (at t = 1.499 s)")
+    assert err == f"fjmj run: error: {message}\n"
+    assert sorted(os.listdir(out)) == ["run.mcap", "summary.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "controller_error" and summary["message"] == message
+    assert summary["controller"] == "lateplug:make"
+    rec = load(out / "run.mcap")
+    assert rec.complete and rec.result.n_samples == 1500
     assert rec.metadata["fjmj.run"]["controller"] == "lateplug:make"  # the rerun's
 
 

@@ -221,10 +221,15 @@ def bounds(params, model, gains):
 @pytest.mark.parametrize("delay", [0, 2])
 def test_a_plugin_cannot_write_into_what_it_is_given(tmp_path, monkeypatch, what, delay):
     """The measured state, the reference and the bounds reach a controller as read-only views:
-    writing into them raises instead of changing the recorded rows and metrics (issue 22)."""
+    writing into them raises instead of changing the recorded rows and metrics (issue 22); the
+    run ends there as controller_error, at its 10th step (t = 9 ms, 10 rows), and every row
+    it kept is below the 1e9 the plug-in tried to write."""
     (tmp_path / "writerplug.py").write_text(WRITER)
     monkeypatch.syspath_prepend(str(tmp_path))
     scen = load_scenario(SUITE_SCEN, plugin=f"writerplug:{what}",
                          overrides=["run.duration=0.05", f"run.measurement_delay={delay}"])
-    with pytest.raises(ValueError, match="read-only"):
-        scen.simulate()
+    res = scen.simulate()
+    assert res.status == "controller_error" and res.n_samples == 10
+    assert "read-only" in res.message and "(at t = 0.009 s)" in res.message
+    for key in ("y", "ref", "upper"):
+        assert np.nanmax(np.abs(res[key])) < 1e3

@@ -185,7 +185,7 @@ def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) 
                                            engine=engine, notify=notify)
             finally:
                 bar.close()
-        except interrupts.Interrupted:  # the loop never ran: nothing is kept
+        except (interrupts.Interrupted, UserError):  # the loop never ran: nothing is kept
             outdir.clear(folder)
             if not existed:
                 with contextlib.suppress(OSError):
@@ -215,7 +215,8 @@ def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) 
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """Run a scenario headless; exit 0 whatever the physical outcome (3 with --strict).
+    """Run a scenario headless; exit 0 whatever the physical outcome (3 with --strict), 2
+    when a plug-in controller broke the protocol (status controller_error, files finished).
 
     SIGINT and SIGTERM end the run alike (`fjmj.interrupts`): the loop stops at its next step
     boundary and every output is finished (summary.json says ``interrupted``; a signal that
@@ -232,6 +233,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             scen = _load(args.scenario, args.set, args.controller)
             if args.plant is not None:
                 scen.check_plant(args.plant)  # before the output folder is touched
+            if args.engine == "compiled" and scen.run.controller_budget is not None:
+                raise UserError("--engine compiled: run.controller_budget times each "
+                                "controller call, which needs the numpy path; give one of them")
             out = Path(args.out) if args.out else Path("runs") / scen.name
             summary = run_to_dir(scen, out, plant=args.plant, show_progress=not args.quiet,
                                  engine=args.engine)
@@ -254,6 +258,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  wrote {', '.join(str(out / w) for w in written)}", flush=True)
     if stop.signum is not None:
         return 128 + stop.signum
+    if summary["status"] == "controller_error":  # a plug-in broke the protocol: its message
+        print(f"fjmj run: error: {summary['message']}", file=sys.stderr)
+        return 2
     if args.strict and summary["status"] != "completed":
         return 3
     return 0

@@ -9,13 +9,23 @@ is only noted: the loop sees it at its next step boundary (between two compiled 
 finishing (closing the MCAP, the .rrd, the figures, summary.json) or a second one is ignored,
 so that every file is finished exactly once. Without `handled` (library use) nothing changes:
 `defer` returns None.
+
+A plug-in controller that never returns (`controllers.guard`) would keep the loop from its next
+boundary: a second signal while one of its methods runs raises `Stuck` inside it, and the run
+ends there as ``interrupted``, its files finished; a plug-in that catches even that is ended by
+a third signal at once (exit 128 + the signal's number, ``run.mcap.partial`` left for ``fjmj
+recover``). `Budget` raises `Overrun` inside a controller's call that takes longer than a
+per-step time budget (``run.controller_budget``).
 """
 
 from __future__ import annotations
 
 import atexit
+import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -35,6 +45,33 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
 
 
+class LoopStop(BaseException):
+    """Raised inside a controller's call to end the run's loop there (a `BaseException`, so
+    that a plug-in's ``except Exception`` lets it through; `controllers.guard` does too)."""
+
+
+class Stuck(LoopStop):
+    """A second SIGINT or SIGTERM while a plug-in's method had not returned since the first.
+
+    Attributes:
+        signum: the signal's number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class Overrun(LoopStop):
+    """A controller's call ran past its time budget (`Budget`)."""
+
+
+#: Plug-in methods running in each thread (`controllers.guard` counts them in ``depth``): a
+#: second signal raises `Stuck` only inside one, never in fjmj's own code.
+in_plugin = threading.local()
+real_exit = os._exit  # `controllers.guard` replaces os._exit inside a plug-in's methods
+
+
 @dataclass
 class Stop:
     """What `handled` saw.
@@ -47,6 +84,7 @@ class Stop:
 
     signum: int | None = None
     deferred: bool = False
+    repeats: int = 0  # signals after the first that came inside a plug-in's method
 
     @property
     def name(self) -> str:
@@ -54,12 +92,23 @@ class Stop:
         return signal.Signals(self.signum).name if self.signum is not None else ""
 
     def _handle(self, signum: int, frame) -> None:
-        first = self.signum is None
-        if first:
+        if self.signum is None:
             self.signum = signum
-        if first and not self.deferred:
-            self.deferred = True  # a second signal must not interrupt the clean-up
-            raise Interrupted(signum)
+            if not self.deferred:
+                self.deferred = True  # a second signal must not interrupt the clean-up
+                raise Interrupted(signum)
+            return
+        if not getattr(in_plugin, "depth", 0):
+            return  # fjmj's own code reaches its next step boundary, or is finishing
+        self.repeats += 1
+        if self.repeats == 1:
+            raise Stuck(signum)  # the run ends inside the plug-in's call
+        name = signal.Signals(signum).name
+        sys.stderr.write(f"fjmj: {name} again and the controller still did not return: "
+                         "exiting now; run.mcap.partial in the output folder keeps the "
+                         "finished blocks (fjmj recover)\n")
+        sys.stderr.flush()
+        real_exit(128 + signum)
 
 
 _active: Stop | None = None
@@ -118,6 +167,11 @@ def console() -> None:
     _console = True
 
 
+def active() -> Stop | None:
+    """The `Stop` of the `handled` block running now, or None (library use)."""
+    return _active
+
+
 def defer() -> Stop | None:
     """Called by the loop as it starts: the active `Stop`, now deferring (None without
     `handled`). The loop ends the run at its next step boundary once `Stop.signum` is set."""
@@ -131,8 +185,6 @@ def die_with_parent(parent: int, sig: int = signal.SIGTERM) -> None:
     by SIGKILL, which no handler sees; exit at once if `parent` (the pid it was started by)
     is already gone. Elsewhere, nothing."""
     import ctypes
-    import os
-    import sys
 
     if not sys.platform.startswith("linux"):
         return
@@ -143,3 +195,48 @@ def die_with_parent(parent: int, sig: int = signal.SIGTERM) -> None:
     prctl(1, int(sig))  # PR_SET_PDEATHSIG
     if os.getppid() != parent:  # the parent died before that took effect
         os._exit(1)
+
+
+class Budget:
+    """A time budget for each controller call, in wall-clock seconds.
+
+    `call` runs one call; when it takes longer than `seconds` it raises `Overrun`. In the main
+    thread an interval timer (SIGALRM) also raises `Overrun` inside a call that has not
+    returned by then, so that a call that never returns ends too; elsewhere (a thread, or
+    SIGALRM taken by someone else) the call is only timed once it returns. `close` puts the
+    previous SIGALRM handler back.
+    """
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = float(seconds)
+        self._previous = None
+        self._armed = (threading.current_thread() is threading.main_thread()
+                       and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None))
+        if self._armed:
+            self._previous = signal.signal(signal.SIGALRM, self._fire)
+
+    def _fire(self, signum: int, frame) -> None:
+        raise Overrun(f"had not returned after {self.seconds * 1e3:.6g} ms")
+
+    def call(self, fn, *args):
+        """fn(*args), or `Overrun` when it takes longer than the budget."""
+        start = time.perf_counter()
+        if self._armed:
+            signal.setitimer(signal.ITIMER_REAL, self.seconds)
+            try:
+                out = fn(*args)
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
+        else:
+            out = fn(*args)
+        took = time.perf_counter() - start
+        if took > self.seconds:
+            raise Overrun(f"took {took * 1e3:.6g} ms")
+        return out
+
+    def close(self) -> None:
+        """Disarm, and restore the SIGALRM handler found at the start."""
+        if self._armed:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, self._previous or signal.SIG_DFL)
+            self._armed = False

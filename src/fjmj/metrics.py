@@ -21,8 +21,10 @@ OBSERVER_THRESHOLD = 0.05  # N·m
 #: The states of `Metrics.min_margin`, in order (the columns min_margin_z1 … of the tables).
 MARGIN_NAMES = ("z1", "x2", "x3", "x4")
 #: The leaderboard's ranking: status first in this order, then a later stop, then RMS |z1|.
-STATUS_RANK = (Status.COMPLETED, Status.CONSTRAINT_VIOLATED, Status.DIVERGED, Status.INTERRUPTED)
-RANKING_RULE = ("status first (completed, then constraint_violated, then diverged); among runs "
+STATUS_RANK = (Status.COMPLETED, Status.CONSTRAINT_VIOLATED, Status.DIVERGED,
+               Status.CONTROLLER_TIMEOUT, Status.CONTROLLER_ERROR, Status.INTERRUPTED)
+RANKING_RULE = ("status first (completed, then constraint_violated, then diverged, then any "
+                "other ending: controller_timeout, controller_error, interrupted); among runs "
                 "that stopped early, a later stop ranks better; then RMS |z1| after settling "
                 "(a missing value ranks last)")
 

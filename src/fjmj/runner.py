@@ -29,6 +29,8 @@ class Status(StrEnum):
     COMPLETED = "completed"  # ran the whole duration
     CONSTRAINT_VIOLATED = "constraint_violated"  # a constrained state left its bounds
     DIVERGED = "diverged"  # non-finite state or control, or a MuJoCo warning
+    CONTROLLER_TIMEOUT = "controller_timeout"  # a call took longer than run.controller_budget
+    CONTROLLER_ERROR = "controller_error"  # a plug-in broke the protocol (`controllers.guard`)
     INTERRUPTED = "interrupted"  # stopped by the user (Ctrl-C, SIGTERM)
 
 
@@ -116,6 +118,7 @@ def run_closed_loop(
     measurement_delay: int = 0,
     engine: str | None = None,
     notify: Callable[[str], None] | None = None,
+    controller_budget: float | None = None,
 ) -> RunResult:
     """Run a controller on a plant.
 
@@ -149,6 +152,10 @@ def run_closed_loop(
             has a compiled path (and numba is installed), else numpy. A controller without one
             runs on the numpy path whatever is asked (`RunResult.engine` says which ran).
         notify: optional callback for one-line messages (the first compile of a law).
+        controller_budget: s of wall-clock time the controller's call may take at one step
+            (None: no limit); a call that takes longer ends the run as
+            ``controller_timeout`` (`interrupts.Budget`). Each call is timed on the numpy
+            path, so a budget runs there (engine "compiled" is refused).
 
     Returns:
         The `RunResult`. Its arrays: t (s); x, y (4n) true and measured state; ref (5, n)
@@ -157,12 +164,20 @@ def run_closed_loop(
         dd_lower, dd_upper (4, n) the bounds and their rates; margin (4, n); diag/* the
         controller's internals that produced u.
 
+    A `ControllerError` inside the loop (a plug-in that raises or breaks the protocol, u of
+    the wrong shape) ends the run as ``controller_error`` with its message; one before it
+    (from diagnostic_shapes or reset) is raised.
+
     Raises:
-        ValueError: an unknown engine, or a control period that is not a whole number of
-            plant steps.
+        ValueError: an unknown engine, engine "compiled" with a controller budget, or a
+            control period that is not a whole number of plant steps.
+        ControllerError: the controller failed before the first step.
     """
     if engine not in (None, *ENGINES):
         raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    if controller_budget is not None and engine == "compiled":
+        raise ValueError("engine 'compiled' cannot time each controller call; a controller "
+                         "budget runs on the numpy path")
     ctx, diag_flat = prepare(plant, controller, reference=reference, constraints=constraints,
                              disturbance=disturbance, x0=x0, duration=duration,
                              control_period=control_period, sensors=sensors,
@@ -175,7 +190,8 @@ def run_closed_loop(
     y = x if sensors.ideal else sensors.measure(x, noise[0])
     controller.reset(0.0, y, reference.derivatives(0.0), constraints.evaluate(0.0))
     law = None
-    if engine != "numpy" and (engine == "compiled" or compiled.available()):
+    if controller_budget is None and engine != "numpy" and (engine == "compiled"
+                                                            or compiled.available()):
         make = getattr(controller, "compiled", None)
         law = make(arrays["t"], control_period) if make is not None else None
     if law is not None:
@@ -191,8 +207,13 @@ def run_closed_loop(
         compile_time, source = loop.prepare(notify, plant_kind)
         return _drive(ctx, _compiled_chunk(ctx, loop), progress, on_block, block,
                       engine="compiled", compile_time=compile_time, compile_source=source)
-    return _drive(ctx, _numpy_chunk(ctx), progress, on_block, block, engine="numpy",
-                  compile_time=0.0, compile_source=None)
+    budget = None if controller_budget is None else interrupts.Budget(controller_budget)
+    try:
+        return _drive(ctx, _numpy_chunk(ctx, budget), progress, on_block, block,
+                      engine="numpy", compile_time=0.0, compile_source=None)
+    finally:
+        if budget is not None:
+            budget.close()
 
 
 _ROW_KEYS = ("t", "x", "y", "ref", "u", "d", "f_tip", "lower", "upper", "d_lower", "d_upper",
@@ -229,6 +250,7 @@ def prepare(plant, controller, *, reference, constraints, disturbance, x0: np.nd
     sensors = sensors or SensorModel(n=n)
     noise = sensors.noise_samples(rows)
     shapes = controller.diagnostic_shapes() if controller is not None else {}
+    _check_memory(rows, n, shapes)
     arrays, diag_flat = allocate(rows, n, shapes, flat=True, grid=True)
     d_signal = fill_time_grid(arrays, rows, control_period, reference=reference,
                               constraints=constraints, disturbance=disturbance,
@@ -239,6 +261,20 @@ def prepare(plant, controller, *, reference, constraints, disturbance, x0: np.nd
                    sensors=sensors, noise=noise, d_signal=d_signal, shapes=shapes,
                    tip=bool(tip_force_parts), delay=measurement_delay)
     return ctx, diag_flat
+
+
+def _check_memory(rows: int, n: int, shapes: dict) -> None:
+    """Refuse a run whose samples, the controller's diagnostics included, would take more than
+    `scenario.MAX_RUN_BYTES` (the loader checks the rest before any controller exists)."""
+    from fjmj.scenario import MAX_RUN_BYTES, run_bytes_per_step
+
+    numbers = sum(int(np.prod(shape, dtype=object)) for shape in shapes.values())
+    need = rows * (run_bytes_per_step(n) + 8 * numbers)
+    if need > MAX_RUN_BYTES:
+        raise ControllerError(f"controller: its diagnostics ({numbers} numbers per control "
+                              f"step) and the run's other samples need {need / 2**30:.3g} GiB "
+                              f"for {rows} steps, over the {MAX_RUN_BYTES >> 30} GiB a run "
+                              "may keep in memory")
 
 
 @dataclass(eq=False)
@@ -318,10 +354,16 @@ def _recorded_rows(ctx: _Context) -> int:
     return int(np.count_nonzero(~np.isnan(ctx.arrays["x"][:, 0]))) if ctx.steps else 0
 
 
-def _numpy_chunk(ctx: _Context) -> Chunk:
-    """The general path: any controller, step by step in Python."""
+def _numpy_chunk(ctx: _Context, budget: interrupts.Budget | None = None) -> Chunk:
+    """The general path: any controller, step by step in Python (each call timed against
+    `budget` when there is one)."""
     observe, actuate = control_step(ctx)
     controller, control_period = ctx.controller, ctx.control_period
+    if budget is not None:
+        def call(*args):
+            return budget.call(ctx.controller, *args)
+    else:
+        call = controller
 
     def chunk(k0: int, k1: int) -> tuple:
         # A law that blows up is reported as "diverged" below, not as numpy warnings.
@@ -330,13 +372,29 @@ def _numpy_chunk(ctx: _Context) -> Chunk:
                 stop, y_used, ref, bounds = observe(k)
                 if stop is not None:
                     return stop
-                u, diag = controller(k * control_period, y_used, ref, bounds, control_period)
-                stop = actuate(k, u, diag)
+                try:
+                    u, diag = call(k * control_period, y_used, ref, bounds, control_period)
+                    stop = actuate(k, u, diag)
+                except (ControllerError, interrupts.LoopStop) as exc:
+                    return _controller_stop(exc, k, control_period, budget)
                 if stop is not None:
                     return stop
         return None, "", None, k1
 
     return chunk
+
+
+def _controller_stop(exc: BaseException, k: int, control_period: float,
+                     budget: interrupts.Budget | None) -> tuple:
+    """The stop tuple of a controller's call at step k that ended the run."""
+    t = f"t = {k * control_period:.6g} s"
+    if isinstance(exc, interrupts.Overrun):
+        return (Status.CONTROLLER_TIMEOUT, f"the controller {exc} at {t}, over its budget "
+                f"of {budget.seconds * 1e3:.6g} ms (run.controller_budget)", None, k + 1)
+    if isinstance(exc, interrupts.Stuck):
+        return (Status.INTERRUPTED, f"interrupted by {exc} at {t}: the controller had not "
+                "returned, and a second signal ended its call", None, k + 1)
+    return Status.CONTROLLER_ERROR, f"{exc} (at {t})", None, k + 1
 
 
 #: Step k's sensing half: k -> (stop, y_used, ref, bounds); see `control_step`.
@@ -531,14 +589,24 @@ def allocate(steps: int, n: int, diag_shapes: dict[str, tuple[int, ...]], *,
     return (arrays, diag) if flat else arrays
 
 
+_KINDS = {"c": "complex", "U": "str", "S": "bytes", "O": "object", "M": "datetime64",
+          "m": "timedelta64", "V": "void"}
+
+
 def checked_control(u, n: int, *, name: str = "controller: u", unit: str = "N·m",
                      error: type[Exception] = ControllerError) -> np.ndarray:
     """u as a float64 (n,) array, or `error` naming the shape it had (`name` and `unit` word
     the message: an environment checks its actions with them, `fjmj.envs`)."""
     try:
-        arr = np.asarray(u, dtype=np.float64)
+        arr = np.asarray(u)
     except (TypeError, ValueError):
         raise error(f"{name} must be {n} numbers ({unit}), got {type(u).__name__}") from None
+    if arr.dtype.kind not in "biuf":  # complex, strings, objects: not a torque
+        what = type(u).__name__ if arr.ndim == 0 else \
+            f"{_KINDS.get(arr.dtype.kind, arr.dtype.name)} values"
+        raise error(f"{name} must be {n} numbers ({unit}), got {what}")
+    if arr.dtype != np.float64:
+        arr = arr.astype(np.float64)
     if arr.shape != (n,):
         raise error(f"{name} must have shape ({n},), got {arr.shape}")
     return arr

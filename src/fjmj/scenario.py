@@ -63,6 +63,10 @@ class RunConfig:
     seed: int = 0  # seeds every random choice of the run
     x0: tuple[float, ...] | None = None  # (4n,) initial (q, q̇, θ, θ̇); None: zeros
     measurement_delay: int = 0  # control periods between a measurement and the u computed from it
+    #: s of wall-clock time the controller's call may take at one step (None: no limit); a
+    #: slower call ends the run as controller_timeout. The calls are then timed one by one on
+    #: the numpy path, and the outcome depends on the machine, not only on the seed.
+    controller_budget: float | None = None
 
 
 @dataclass(frozen=True)
@@ -198,6 +202,7 @@ class Scenario:
                 control_period=self.run.control_period, sensors=self.sensors,
                 tip_force_parts=self.tip_forces, progress=progress, on_block=on_block,
                 measurement_delay=self.run.measurement_delay, engine=engine, notify=notify,
+                controller_budget=self.run.controller_budget,
             )
 
     def controller_params(self) -> RobotParams:
@@ -538,6 +543,8 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
         seed=rt.integer("seed", 0, low=0),
         x0=None,
         measurement_delay=rt.integer("measurement_delay", 0, low=0),
+        controller_budget=(rt.number("controller_budget", low=0.0, low_open=True)
+                           if rt.raw("controller_budget") is not None else None),
     )
     x0 = rt.numbers("x0", length=4 * n)
     if x0 is not None:

@@ -118,16 +118,23 @@ def lookup(kind: str) -> ControllerSpec | None:
 
 
 def build(spec: ControllerSpec, params, model, gains, where: str) -> Controller:
-    """Call the factory and check that what it returns has the `Controller` protocol."""
+    """Call the factory and check that what it returns has the `Controller` protocol; a
+    plug-in's controller (any spec not built in) comes behind `guard.Guarded`."""
+    from fjmj.controllers import guard
+    from fjmj.errors import one_line
+
+    builtin = any(spec is known for known in CONTROLLERS.values())
     try:
-        controller = spec.factory(params, model, gains)
+        controller = spec.factory(params, model, gains) if builtin else \
+            guard.guarded(where, "the factory", spec.factory, params, model, gains)
     except UserError:
         raise
     except Exception as exc:
-        raise PluginError(f"{where}: the factory raised {type(exc).__name__}: {exc}") from None
+        raise PluginError(f"{where}: the factory raised {type(exc).__name__}: "
+                          f"{one_line(exc, 160)}") from None
     missing = [name for name in ("reset", "diagnostic_shapes", "diagnostic_units", "__call__")
                if not callable(getattr(controller, name, None))]
     if missing:
         raise PluginError(f"{where}: the factory returned {type(controller).__name__}, which "
                           f"lacks the Controller protocol's {', '.join(missing)}")
-    return controller
+    return controller if builtin else guard.Guarded(controller, where)
