@@ -55,3 +55,20 @@ def test_figures_the_drawing_process_fails_on_are_drawn_here(tmp_path, monkeypat
     assert sorted(drawn_here) == sorted(p.name for p in one)
     for a, b in zip(one, two, strict=True):
         assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_a_run_from_a_huge_initial_state_still_gets_its_figures(tmp_path):
+    """x0 = ±1e308 (finite, legal, outside the bounds: one sample) overflowed matplotlib's
+    tick layout, and the figure process took summary.json with it (issue 22, item 12).
+    Values beyond ±DRAW_LIMIT are not drawn, and the titles say so."""
+    scen = load_scenario(ROOT / "scenarios" / "paper_2link.toml",
+                         overrides=["run.duration=0.01", "run.x0=[1e308,-1e308,0,0,0,0,0,0]"])
+    res = scen.simulate()
+    assert res.status == "constraint_violated" and res.n_samples == 1
+    shown, hidden = plots.drawable(res)
+    assert hidden and shown["x"][0, 0] != shown["x"][0, 0] and shown["x"][0, 2] == 0.0
+    assert res["x"][0, 0] == 1e308  # the result itself is untouched
+    paths = plots.plot_run(res, tmp_path, title="huge", workers=1)
+    assert len(paths) == 7 and all(p.stat().st_size > 1000 for p in paths)
+    assert plots.drawable(load_scenario(ROOT / "scenarios" / "paper_2link.toml",
+                                        overrides=["run.duration=0.01"]).simulate())[1] is False

@@ -187,6 +187,9 @@ def test_a_killed_worker_is_retried_and_a_run_that_always_kills_it_fails(referen
     (["--sample", "reference.amplitude=normal(0,-1)"],
      "--sample 'reference.amplitude=normal(0,-1)': normal(mu,sigma) needs sigma >= 0, got "
      "'normal(0,-1)'"),
+    (["--sample", "reference.amplitude=uniform(-1e308,1e308)"],
+     "--sample 'reference.amplitude=uniform(-1e308,1e308)': uniform(lo,hi) needs hi - lo to "
+     "be a finite number (at most 1.79769e+308), got 'uniform(-1e308,1e308)'"),
     (["--sample", "controller.nosuch=scale(0.9,1.1)"],
      "--sample 'controller.nosuch=scale(0.9,1.1)': controller.nosuch has no value in "),
     (["--grid", "controller.H=2,0.5"], "controller.H: expected a number > 1, got 0.5"),

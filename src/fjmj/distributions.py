@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -80,4 +81,7 @@ def parse_distribution(text: str, where: str,
         raise error(f"{where}: normal(mu,sigma) needs sigma >= 0, got {text!r}")
     if kind != "normal" and a > b:
         raise error(f"{where}: {kind}(lo,hi) needs lo <= hi, got {text!r}")
+    if kind != "normal" and not math.isfinite(b - a):  # numpy's uniform draws lo + (hi-lo)·U
+        raise error(f"{where}: {kind}(lo,hi) needs hi - lo to be a finite number (at most "
+                    f"{sys.float_info.max:.6g}), got {text!r}")
     return Distribution(kind, a, b)

@@ -151,6 +151,30 @@ def plot_recording(source, outdir: str | Path | None = None, *,
         raise UserError(f"{out}: cannot write the figures: {exc.strerror}") from None
 
 
+#: Largest magnitude a figure draws: matplotlib's tick layout overflows on axis spans near the
+#: float64 limit (a run from x0 = 1e308), and nothing physical here comes near it.
+DRAW_LIMIT = 1e100
+
+
+def drawable(result: RunResult) -> tuple[RunResult, bool]:
+    """`result` with every value beyond ±`DRAW_LIMIT` replaced by NaN (not drawn), and whether
+    there was one."""
+    arrays, hidden = {}, False
+    for key, arr in result.arrays.items():
+        if arr.dtype.kind == "f":
+            with np.errstate(invalid="ignore"):
+                huge = np.abs(arr) > DRAW_LIMIT
+            if huge.any():
+                arr = np.where(huge, np.nan, arr)
+                hidden = True
+        arrays[key] = arr
+    if not hidden:
+        return result, False
+    import dataclasses
+
+    return dataclasses.replace(result, arrays=arrays), True
+
+
 def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
              compare_observers: dict[str, RunResult] | None = None,
              workers: int | None = None) -> list[Path]:
@@ -169,7 +193,13 @@ def plot_run(result: RunResult, outdir: str | Path, *, title: str = "",
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
+    result, hidden = drawable(result)
+    compare_observers = {k: drawable(v)[0] for k, v in (compare_observers or {}).items()} \
+        or None
     prefix = f"{title}: " if title else ""
+    if hidden:
+        title = f"{title} " if title else ""
+        prefix = f"{title}(values beyond ±{DRAW_LIMIT:.0e} not drawn): "
     figs = {
         "fig2_states_x1_x2.png": lambda: _state_figure(result, (0, 1),
                                                        prefix + "link states (Fig. 2)"),

@@ -248,12 +248,13 @@ class BlockEncoder:
         if self.has_d_hat:
             parts.append(block["diag/d_hat"][rows])
         parts.append(block["f_tip"][rows].reshape(rows.size, -1))
-        value = np.stack([xv[:, :n] - ref[:, 0], xv[:, n:2 * n], xv[:, 2 * n:3 * n],
-                          xv[:, 3 * n:]], axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's ±inf, recorded
+            value = np.stack([xv[:, :n] - ref[:, 0], xv[:, n:2 * n], xv[:, 2 * n:3 * n],
+                              xv[:, 3 * n:]], axis=1)
+            spring = self.stiffness * (xv[:, 2 * n:3 * n] - xv[:, :n])
         parts += [value.reshape(rows.size, -1), (-block["lower"][rows]).reshape(rows.size, -1),
                   block["upper"][rows].reshape(rows.size, -1),
-                  block["margin"][rows].reshape(rows.size, -1),
-                  self.stiffness * (xv[:, 2 * n:3 * n] - xv[:, :n]), acc[rows]]
+                  block["margin"][rows].reshape(rows.size, -1), spring, acc[rows]]
         values = np.concatenate(parts, axis=1)
         bodies = [t.bodies(values) for t in self._topics]
         sizes = [t.size for t in self._topics]
