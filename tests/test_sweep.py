@@ -302,3 +302,62 @@ def test_scale_on_a_preset_parameter_starts_from_the_preset_value():
                      seed=0, sets=[], controllers=None)
     assert base_value(spec, data, "robot.stiffness") == [100.0, 100.0]
     assert base_value(spec, data, "reference.amplitude") == 0.5
+
+
+@pytest.fixture
+def not_ray():
+    """Two listeners that are not Ray: one that never says a word, one HTTP/1 server."""
+    import socket
+    import subprocess
+    import sys
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen()
+    http = subprocess.Popen([sys.executable, "-m", "http.server", "0", "--bind", "127.0.0.1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    line = http.stdout.readline()  # "Serving HTTP on 127.0.0.1 port N (...)"
+    try:
+        yield {"silent": silent.getsockname()[1], "http": int(line.split(" port ")[1].split()[0])}
+    finally:
+        http.kill()
+        http.wait()
+        silent.close()
+
+
+@pytest.mark.parametrize("verb", ["sweep", "bench"])
+@pytest.mark.parametrize("listener", ["silent", "http"])
+def test_a_ray_address_where_something_else_listens_is_refused_before_out(
+        not_ray, tmp_path, capsys, verb, listener):
+    """ray.init waited more than 120 s on such a port (issue 22, item 9); now one line and
+    exit 2 within the probe's 2 s timeout (plus start-up), before --out is touched."""
+    from fjmj import cli
+
+    port = not_ray[listener]
+    out = tmp_path / "out"
+    args = ["sweep", SCENARIO, "--grid", "controller.H=2,3", *SHORT] if verb == "sweep" \
+        else ["bench", "--episodes", "1"]
+    start = time.perf_counter()
+    code = cli.main([*args, "--executor", "ray", "--address", f"127.0.0.1:{port}", "--out",
+                     str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert time.perf_counter() - start < 10.0
+    assert code == 2 and err == (f"fjmj {verb}: error: --address 127.0.0.1:{port}: "
+                                 f"127.0.0.1:{port} answers, but not as a Ray cluster (no gRPC "
+                                 "there); give the head node's GCS port (ray start prints it, "
+                                 "6379 by default) or its ray:// client port\n"), err
+    assert not out.exists()
+
+
+def test_a_ray_client_address_without_the_client_is_refused(tmp_path, capsys):
+    from ray._private.utils import get_ray_client_dependency_error
+
+    if get_ray_client_dependency_error() is None:
+        pytest.skip("ray[client] is installed here")
+    out = tmp_path / "out"
+    code, err = sweep([SCENARIO, *SHORT, "--grid", "controller.H=2,3", "--executor", "ray",
+                       "--address", "ray://127.0.0.1:1", "--quiet", "--out", str(out)])
+    assert code == 2 and err == ("--address ray://127.0.0.1:1: a ray:// address needs the Ray "
+                                 "client (`pip install 'ray[client]'`); or give the cluster's "
+                                 "GCS address HOST:PORT"), err
+    assert not out.exists()

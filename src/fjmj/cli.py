@@ -14,7 +14,7 @@ from fjmj import portable
 
 portable.pin_dispatch()  # before numpy is imported (fjmj.portable)
 
-from fjmj.errors import UserError  # noqa: E402
+from fjmj.errors import UserError, storage_message  # noqa: E402
 from fjmj.interrupts import Interrupted  # noqa: E402
 
 os.environ.setdefault("MUJOCO_GL", "disable")
@@ -445,7 +445,9 @@ def cmd_recover(args: argparse.Namespace) -> int:
     from fjmj.recording.mcap_reader import recover
 
     report = recover(args.file, args.output)
-    tail = "the input was complete" if report.complete else f"input ended: {report.stopped}"
+    tail = ("the input was complete" if report.complete
+            else f"the input ended early: {report.stopped}" if report.stopped
+            else "the input ended after a whole record (nothing of it was cut)")
     print(f"wrote {args.output}: {report.messages} messages, {report.blocks} full-rate blocks "
           f"({report.steps} control steps); {tail}")
     return 0
@@ -643,11 +645,26 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"fjmj {args.verb}: interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
-    except Exception as exc:  # an internal error: say so, exit 1
-        print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+    except OSError as exc:
+        message = storage_message(exc)  # a full or read-only file system: the user's to fix
+        if message is None:
+            return _internal(args, exc)
+        print(f"fjmj {args.verb}: error: {message}", file=sys.stderr)
         if os.environ.get("FJMJ_DEBUG"):
             raise
-        return 1
+        return 2
+    except Exception as exc:
+        return _internal(args, exc)
+
+
+def _internal(args: argparse.Namespace, exc: Exception) -> int:
+    """An internal error (a bug): its first line, exit 1; FJMJ_DEBUG=1 raises it (the
+    traceback, and the writer process's, which a WriterError's later lines hold)."""
+    first = str(exc).split("\n", 1)[0]
+    print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {first}", file=sys.stderr)
+    if os.environ.get("FJMJ_DEBUG"):
+        raise exc
+    return 1
 
 
 def entry() -> None:

@@ -7,6 +7,7 @@ can hold a newline).
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 from pathlib import Path
@@ -21,6 +22,34 @@ MAX_VALUE = 60
 
 class UserError(Exception):
     """An error the user caused; its text is one line, shown as is, and the CLI exits 2."""
+
+
+#: errno values of an OSError that the file system or its owner caused, not fjmj (full,
+#: over quota, a file size limit, read-only, failing, not permitted): the CLI says them in one
+#: line and exits 2 (`storage_message`); the recording writer passes them on as they were.
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO,
+                            errno.EACCES, errno.EPERM})
+
+
+def with_filename(exc: OSError, path) -> OSError:
+    """`exc`, naming `path` when it names no file (a write or a flush that failed on a full
+    disk names none)."""
+    if exc.filename is not None or path is None:
+        return exc
+    return OSError(exc.errno, exc.strerror, os.fspath(path))
+
+
+def storage_message(exc: OSError) -> str | None:
+    """One line for an OSError in `STORAGE_ERRNOS` ("cannot write FILE: No space left on
+    device"), or None for any other."""
+    if exc.errno not in STORAGE_ERRNOS:
+        return None
+    # The system's words (pyarrow's and others' wrap them); an I/O error keeps its own.
+    what = (exc.strerror or os.strerror(exc.errno)) if exc.errno == errno.EIO else \
+        os.strerror(exc.errno)
+    where = f"cannot write {one_line(str(exc.filename), 160)}" if exc.filename else \
+        "cannot write its outputs"
+    return f"{where}: {what}"
 
 
 def one_line(text: str, limit: int = MAX_VALUE) -> str:

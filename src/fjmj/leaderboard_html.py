@@ -28,6 +28,7 @@ from urllib.parse import quote
 
 from fjmj.leaderboard import Cell, Leaderboard, OverallRow, ScenarioTable
 from fjmj.stats import Interval
+from fjmj.summary import atomic
 
 #: Alt text of the figures `Leaderboard.figures` names; any other figure's alt is its name.
 FIGURE_ALT = {
@@ -194,12 +195,8 @@ def write_html(board: Leaderboard, path: str | os.PathLike) -> Path:
     """
     path = Path(path)
     data = render(board).encode("utf-8")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic(path) as tmp:
         tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 

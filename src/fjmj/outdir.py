@@ -89,10 +89,20 @@ def check(out: str | Path) -> None:
     if not existing.is_dir():
         raise OutputError(f"--out {given}: {existing} is a file, not a folder")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {given}: cannot write in {existing} (permission denied)")
+        raise OutputError(f"--out {given}: cannot write in {existing} ({_why(existing)})")
     if existing == path and not os.access(path.parent, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {given}: cannot write in {path.parent} (permission denied), "
-                          "where its lock file goes")
+        raise OutputError(f"--out {given}: cannot write in {path.parent} "
+                          f"({_why(path.parent)}), where its lock file goes")
+
+
+def _why(folder: Path) -> str:
+    """Why `folder` cannot be written: a read-only file system, or its permissions."""
+    try:
+        if os.statvfs(folder).f_flag & os.ST_RDONLY:
+            return "a read-only file system"
+    except OSError:
+        pass
+    return "permission denied"
 
 
 def _temporary(name: str, layout: Layout) -> bool:
@@ -173,8 +183,13 @@ def _lock(out: Path, given: str | Path, verb: str = "fjmj run") -> int:
         os.close(fd)
     started = time.strftime("%Y-%m-%dT%H:%M:%S")
     record = json.dumps({"pid": os.getpid(), "started": started, "out": str(out)}) + "\n"
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, record.encode(), 0)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, record.encode(), 0)
+    except OSError as exc:  # a full disk
+        os.close(fd)
+        raise OutputError(f"--out {given}: cannot write its lock file {path} "
+                          f"({exc.strerror})") from None
     return fd
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from fjmj.errors import check_name_length
 from fjmj.recording.columns import PAPER_DIAGNOSTICS, diagnostic_series
 from fjmj.runner import RunResult, Status
+from fjmj.summary import atomic
 
 STATE_LABELS = [("x_{1%d}", "rad"), ("x_{2%d}", "rad/s"), ("x_{3%d}", "rad"), ("x_{4%d}", "rad/s")]
 
@@ -271,15 +272,23 @@ def _draw_queued(figs: dict, order: list[str], out: Path, queue: _Queue) -> None
         _save(figs[order[index]](), out / order[index])
 
 
-def _save(fig, path: Path) -> None:
-    """Write `fig` as a PNG at `path` atomically (a temporary name, then a rename)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def _draw_quietly(figs: dict, order: list[str], out: Path, queue: _Queue) -> None:
+    """`_draw_queued` in the forked process: a failure ends it without a traceback (the
+    parent draws every figure it did not write, and reports the failure if it fails too)."""
     try:
-        fig.savefig(tmp, dpi=90, format="png")
-        os.replace(tmp, path)
+        _draw_queued(figs, order, out, queue)
+    except BaseException:
+        os._exit(1)
+
+
+def _save(fig, path: Path) -> None:
+    """Write `fig` as a PNG at `path` atomically (a temporary name, then a rename); an OSError
+    names the file (matplotlib's does not)."""
+    try:
+        with atomic(path) as tmp:
+            fig.savefig(tmp, dpi=90, format="png")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
 
 
 def _fork_drawing(figs: dict, order: list[str], out: Path, workers: int | None,
@@ -293,7 +302,7 @@ def _fork_drawing(figs: dict, order: list[str], out: Path, workers: int | None,
     if workers < 2 or len(order) < 2 or "fork" not in mp.get_all_start_methods() \
             or mp.current_process().daemon:
         return None
-    child = mp.get_context("fork").Process(target=_draw_queued, args=(figs, order, out, queue),
+    child = mp.get_context("fork").Process(target=_draw_quietly, args=(figs, order, out, queue),
                                            name="fjmj-figures", daemon=True)
     child.start()
     return child
@@ -356,8 +365,11 @@ def plot_episodes(traces: dict, rows: dict[str, list[dict]], path: str | Path, *
     right.grid(alpha=0.3, axis="y")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    try:
+        with atomic(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=80)
+    finally:
+        plt.close(fig)
     return Path(path)
 
 
@@ -381,8 +393,11 @@ def plot_profile(taus: np.ndarray, rho: dict[str, np.ndarray], path: str | Path)
     ax.legend(fontsize=7, loc="lower right")
     ax.set_title("performance profile (failures = ∞)")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    try:
+        with atomic(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=80)
+    finally:
+        plt.close(fig)
     return Path(path)
 
 
@@ -414,6 +429,9 @@ def plot_heatmap_cells(tables, entries: list[str], path: str | Path) -> Path:
     fig.colorbar(im, ax=ax, label="log10 median RMS |z1| after settling [rad]")
     ax.set_title("median RMS |z1| (completed episodes) and completion; hatched: a failure")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    try:
+        with atomic(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=80)
+    finally:
+        plt.close(fig)
     return Path(path)

@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from fjmj import metrics
+from fjmj.errors import with_filename
 
 
 def strict(value):
@@ -21,13 +24,28 @@ def strict(value):
     return value
 
 
-def write_text(path: str | Path, text: str) -> Path:
-    """Write `text` to a temporary name beside `path`, then rename it into place."""
+@contextmanager
+def atomic(path: str | Path, *, suffix: str = "") -> Iterator[Path]:
+    """A temporary name beside `path` (``.NAME.PID.tmp`` + `suffix`) for the block to write;
+    renamed onto `path` when the block ends, removed if it raises. Every output fjmj writes
+    goes through here, so that a file is either the old one or the whole new one; an OSError
+    (a full disk) names `path`."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise with_filename(exc, path) from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write `text` to `path` atomically (`atomic`)."""
+    with atomic(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
 
 
 def write_json(path: str | Path, data) -> Path:

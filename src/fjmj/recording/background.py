@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from fjmj import forked
+from fjmj.errors import STORAGE_ERRNOS
 from fjmj.recording import columns
 
 SLOTS = 3  # blocks that can wait for the writer before the loop waits for it
@@ -292,20 +293,31 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                 conn.send(("aborted",))
                 return True
     except BaseException as exc:
+        # Said first: aborting a writer whose file system failed can block in Rerun (its
+        # sink thread gone), and the run's process stops this one after a few seconds then,
+        # removing the .rrd itself (`BackgroundRecorder.abort`).
+        try:
+            if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:  # passed on as it was
+                conn.send(("oserror", exc.errno, exc.strerror, exc.filename))
+            else:
+                conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+        except Exception:
+            pass
         for writer in writers:
             try:
                 writer.abort()
             except Exception:
                 pass
-        try:
-            conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-        except Exception:
-            pass
         return False
 
 
 def _serve(conn) -> None:
-    """The writer process: one recording after another until the run's process goes."""
+    """The writer process: one recording after another until the run's process goes.
+
+    Rerun's own log (its Rust side, on stderr) is off here unless RUST_LOG says otherwise:
+    each of its failures also fails a call (a flush), which the run reports in one line.
+    """
+    os.environ.setdefault("RUST_LOG", "off")
     _ALLOWED.update(os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else ())
     memory = None
     while True:
@@ -464,7 +476,12 @@ class BackgroundRecorder:
             fd = None
             if writer.memory is None or len(writer.memory) < needed:
                 fd = os.memfd_create("fjmj-recorder-slots")
-                os.ftruncate(fd, needed)
+                try:
+                    os.ftruncate(fd, needed)
+                except OSError as exc:  # RLIMIT_FSIZE limits a memfd too
+                    os.close(fd)
+                    raise OSError(exc.errno, exc.strerror,
+                                  f"the recorder's shared memory ({needed} bytes)") from None
                 writer.memory = _shared(fd)
             self.slots = _Slots(layout, block_rows, writer.memory)
             self._conn.send(("open", layout, block_rows, mcap, rrd, total_steps, tuple(stale),
@@ -491,6 +508,9 @@ class BackgroundRecorder:
         if message[0] == "error":
             _release(self._writer, healthy=False)
             raise WriterError(f"the recording writer failed: {message[1]}")
+        if message[0] == "oserror":  # the file system's doing (full, read-only): as it was
+            _release(self._writer, healthy=False)
+            raise OSError(*message[1:])
         if message[0] == "free":
             self._free.append(message[1])
         return message
@@ -559,3 +579,6 @@ class BackgroundRecorder:
             self.slots = None
             if self._writer in _ALL:
                 _release(self._writer, healthy=healthy)
+            if not healthy and self.rrd is not None:  # a writer stopped before it removed it
+                partial = Path(self.rrd.path)
+                partial.with_name(partial.name + ".partial").unlink(missing_ok=True)

@@ -33,6 +33,8 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
+from fjmj.errors import with_filename
+
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _MESSAGE_FIXED = 2 + 4 + 8 + 8  # record length of a message without its data
 _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, records length
@@ -45,6 +47,12 @@ def _record_bytes(record) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
     return builder.end()
+
+
+def _named(exc: OSError, stream) -> OSError:
+    """`exc` naming the stream's file, if it has a name."""
+    name = getattr(stream, "name", None)
+    return with_filename(exc, name if isinstance(name, str) else None)
 
 
 class ChunkedWriter:
@@ -82,7 +90,10 @@ class ChunkedWriter:
         self._index: dict[int, list[np.ndarray]] = {}  # channel -> [(log time, offset) pairs]
 
     def _write(self, data: bytes) -> None:
-        self._stream.write(data)
+        try:
+            self._stream.write(data)
+        except OSError as exc:
+            raise _named(exc, self._stream) from None
         self._position += len(data)
         self._data_crc = zlib.crc32(data, self._data_crc)
 
@@ -230,7 +241,10 @@ class ChunkedWriter:
     def flush(self) -> None:
         """Close the open chunk (if it holds a message) and flush the stream."""
         self._finish_chunk()
-        self._stream.flush()
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise _named(exc, self._stream) from None
 
     def finish(self) -> None:
         """Close the open chunk and write the data end, the summary and the footer (the

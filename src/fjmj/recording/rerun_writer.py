@@ -8,6 +8,7 @@ the full control rate; the 3D view is decimated to the scenario's view rate.
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -429,7 +430,10 @@ class RrdWriter:
         self.rec.log("/scenario", rr.TextDocument(
             f"# {self.name}\n\nstatus: **{status}**: {message}\n\n```toml\n{self.text}\n```\n",
             media_type=rr.MediaType.MARKDOWN), static=True)
-        self.rec.flush()
+        try:
+            self.rec.flush()
+        except RuntimeError as exc:  # Rerun's file writer stopped: one of its writes failed
+            raise _write_failed(self.partial, exc) from None
         self.rec.disconnect()
         self.partial.replace(self.path)
         return self.path
@@ -438,6 +442,21 @@ class RrdWriter:
         """Stop writing and remove the unfinished file."""
         self.rec.disconnect()
         self.partial.unlink(missing_ok=True)
+
+
+def _write_failed(path: Path, exc: RuntimeError) -> OSError:
+    """The OSError for a .rrd whose writer thread stopped (Rerun says why only in its log):
+    ENOSPC when its file system has no room left, else EIO with Rerun's words."""
+    import errno
+    import shutil
+
+    try:
+        full = shutil.disk_usage(path.parent).free < 64 * 1024
+    except OSError:
+        full = False
+    if full:
+        return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    return OSError(errno.EIO, f"Rerun's file writer stopped ({exc})", str(path))
 
 
 def write_rrd(result: RunResult, params: RobotParams, path: str | Path, *, name: str,

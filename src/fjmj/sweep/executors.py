@@ -32,6 +32,9 @@ EXECUTORS = ("local", "ray")
 RETRIES = 2
 #: Seconds to wait for a TCP connection to a Ray address before giving up.
 CONNECT_TIMEOUT = 2.0
+#: Seconds a Ray address gets to answer as a Ray cluster (``ray.init`` waits far longer, more
+#: than 120 s, on a port where something else listens).
+RAY_JOIN_TIMEOUT = 30.0
 #: Statuses a sweep adds to the runner's.
 INVALID, ERROR, FAILED = "invalid", "error", "failed"
 
@@ -155,7 +158,7 @@ def _write_folder(scen, result, met, job: RunJob) -> None:
     import numpy as np
 
     from fjmj.deps import versions
-    from fjmj.summary import run_summary, write_json
+    from fjmj.summary import atomic, run_summary, write_json
 
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,9 +169,8 @@ def _write_folder(scen, result, met, job: RunJob) -> None:
     if job.trace:
         n = scen.params.n
         z1 = np.linalg.norm(result["x"][:, :n] - result["ref"][:, 0, :], axis=1)
-        tmp = out / f".trace.{os.getpid()}.npz"
-        np.savez(tmp, t=result["t"][::TRACE_STRIDE], z1=z1[::TRACE_STRIDE])
-        os.replace(tmp, out / "trace.npz")
+        with atomic(out / "trace.npz", suffix=".npz") as tmp:
+            np.savez(tmp, t=result["t"][::TRACE_STRIDE], z1=z1[::TRACE_STRIDE])
 
 
 def failed_row(job: RunJob, why: str) -> dict:
@@ -229,7 +231,9 @@ def capped_jobs(jobs: int, *, oversubscribe: bool = False, executor: str = "loca
 
 
 def preflight(executor: str, address: str | None) -> None:
-    """Check the executor before anything runs: its name, Ray installed, the address answers.
+    """Check the executor before anything runs (before ``--out`` is touched): its name, Ray
+    installed, and for an address that it answers as a Ray cluster, by joining it (`join_ray`;
+    `run_ray` then uses that connection).
 
     Raises:
         SweepError: one line saying what is wrong.
@@ -242,6 +246,7 @@ def preflight(executor: str, address: str | None) -> None:
         _import_ray()
         if address is not None:
             check_address(address)
+            join_ray(address)
 
 
 def _import_ray():
@@ -361,8 +366,9 @@ def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None
 # --- Ray -------------------------------------------------------------------------------------
 
 def check_address(address: str) -> None:
-    """Raise `SweepError` unless something accepts a TCP connection at the address's
-    host:port within CONNECT_TIMEOUT (``ray.init`` can hang on a dead address)."""
+    """Raise `SweepError` unless the address's host:port accepts a TCP connection and answers
+    as a gRPC server within CONNECT_TIMEOUT each (``ray.init`` can hang on a dead address, or
+    on one where something else listens), and, for ray://, the Ray client is installed."""
     if address in ("auto", "local"):
         return
     target = address.removeprefix("ray://")
@@ -370,13 +376,86 @@ def check_address(address: str) -> None:
     host = host.strip("[]")
     if not sep or not host or not port.isdigit():
         raise SweepError(f"--address {address!r}: expected HOST:PORT, ray://HOST:PORT or auto")
+    if address.startswith("ray://"):
+        from ray._private.utils import get_ray_client_dependency_error
+
+        if get_ray_client_dependency_error() is not None:
+            raise SweepError(f"--address {address}: a ray:// address needs the Ray client "
+                             "(`pip install 'ray[client]'`); or give the cluster's GCS "
+                             "address HOST:PORT")
     try:
-        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT).close()
+        conn = socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT)
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
         raise SweepError(f"--address {address}: nothing answers at {host}:{port} ({why}); "
                          "start a cluster with `ray start --head`, or leave out --address "
                          "for a local one") from None
+    with conn:
+        if not _speaks_grpc(conn):
+            raise SweepError(f"--address {address}: {host}:{port} answers, but not as a Ray "
+                             "cluster (no gRPC there); give the head node's GCS port (ray "
+                             "start prints it, 6379 by default) or its ray:// client port")
+
+
+#: An HTTP/2 client's connection preface and an empty SETTINGS frame (RFC 9113, 3.4 and 6.5).
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+
+
+def _speaks_grpc(conn: socket.socket) -> bool:
+    """Whether the server on `conn` answers an HTTP/2 preface with a SETTINGS frame, as every
+    gRPC server (Ray's GCS and its client server) does first."""
+    try:
+        conn.settimeout(CONNECT_TIMEOUT)
+        conn.sendall(_H2_PREFACE)
+        head = b""
+        while len(head) < 9:
+            part = conn.recv(9 - len(head))
+            if not part:
+                return False
+            head += part
+    except OSError:
+        return False
+    return head[3] == 0x04 and head[4] & 0x01 == 0  # a SETTINGS frame, not its ACK
+
+
+#: The address `join_ray` joined (this process's Ray connection, which `run_ray` ends).
+_joined: str | None = None
+
+
+def join_ray(address: str) -> None:
+    """Join the Ray cluster at `address` now, within RAY_JOIN_TIMEOUT s.
+
+    Raises:
+        SweepError: it did not answer in time, or refused (authentication, a version
+            mismatch): one line with Ray's first.
+    """
+    global _joined
+    import threading
+
+    ray = _import_ray()
+    if ray.is_initialized():
+        return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    box: dict = {}
+
+    def init() -> None:
+        try:
+            ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+        except BaseException as exc:
+            box["error"] = exc
+
+    thread = threading.Thread(target=init, name="fjmj-ray-join", daemon=True)
+    thread.start()
+    thread.join(RAY_JOIN_TIMEOUT)
+    if thread.is_alive():
+        raise SweepError(f"--address {address}: no Ray cluster answered within "
+                         f"{RAY_JOIN_TIMEOUT:g} s")
+    if "error" in box:
+        exc = box["error"]
+        first = (str(exc).strip().splitlines() or [""])[0]
+        raise SweepError(f"--address {address}: Ray could not join it ({type(exc).__name__}: "
+                         f"{first[:160]})")
+    _joined = address
 
 
 def _ray_run(job: RunJob) -> dict:
@@ -390,9 +469,10 @@ def run_ray(jobs: list[RunJob], *, workers: int, address: str | None,
     Joins the cluster at `address`, or starts a local one with `workers` CPUs, unless Ray is
     already initialised in this process (then it is used and left running).
     """
-    ray = _import_ray()  # the address was checked by `preflight`
-    own = not ray.is_initialized()
-    if own:
+    global _joined
+    ray = _import_ray()  # the address was checked (and joined) by `preflight`
+    own = not ray.is_initialized() or (address is not None and _joined == address)
+    if own and not ray.is_initialized():
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
         if address is not None:
@@ -426,3 +506,4 @@ def run_ray(jobs: list[RunJob], *, workers: int, address: str | None,
     finally:
         if own:
             ray.shutdown()
+            _joined = None

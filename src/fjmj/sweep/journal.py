@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from fjmj.errors import with_filename
 from fjmj.summary import strict, write_text
 from fjmj.sweep.executors import execute
 from fjmj.sweep.spec import RunJob, SweepError
@@ -124,10 +125,18 @@ def run_journaled(todo: list[RunJob], *, out: Path, fp: str, resume: bool,
                dynamic_ncols=True)
     start = time.perf_counter()
     interrupted, signum = False, None
-    with open(journal, "a") as fh:
+    # Unbuffered: each row is on disk when take returns, and closing has nothing to flush
+    # (on a full disk the row's own write fails, naming the journal).
+    with open(journal, "ab", buffering=0) as fh:
         def take(row: dict) -> None:
-            fh.write(json.dumps(strict({"fingerprint": fp, **row}), allow_nan=False) + "\n")
-            fh.flush()
+            line = (json.dumps(strict({"fingerprint": fp, **row}), allow_nan=False)
+                    + "\n").encode()
+            try:
+                view = memoryview(line)
+                while view:
+                    view = view[fh.write(view):]
+            except OSError as exc:
+                raise with_filename(exc, journal) from None
             new.append(row)
             counted["steps"] += row["steps"]
             bar.update(1)

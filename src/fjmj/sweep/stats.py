@@ -12,14 +12,13 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from fjmj.stats import Z95, wilson
-from fjmj.summary import strict, write_text
+from fjmj.summary import atomic, strict, write_text
 from fjmj.sweep.executors import metric_columns
 
 __all__ = ["Z95", "columns", "csv_text", "markdown", "wilson", "write_outputs", "write_parquet"]
@@ -164,9 +163,8 @@ def histograms(rows: list[dict], folder: Path) -> dict[str, str]:
         if len(series) > 1:
             ax.legend(fontsize=7)
         name = f"{col}.png"
-        tmp = folder / f".{name}.{os.getpid()}.tmp.png"
-        fig.savefig(tmp)
-        os.replace(tmp, folder / name)
+        with atomic(folder / name, suffix=".png") as tmp:
+            fig.savefig(tmp)
         written[col] = name
     for png in folder.glob("*.png"):
         if png.name not in written.values():
@@ -223,9 +221,8 @@ def write_parquet(rows: list[dict], path: Path) -> Path:
         arrays.append(arr)
         fields.append(pa.field(col, arr.type))
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with atomic(path) as tmp:
+        pq.write_table(table, tmp)
     return path
 
 

@@ -1,0 +1,137 @@
+"""A full disk, a file size limit and a read-only file system: one line naming the file and exit
+2 for every verb that writes (issue 22, item 12), no traceback, no summary.json of a run that
+could not be written. The full and read-only file systems are small tmpfs mounts made here (the
+test skips, saying why, where mounting is not allowed); the file size limit is RLIMIT_FSIZE."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import resource
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fjmj import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+SCEN = ROOT / "scenarios" / "paper_2link.toml"
+
+
+@contextlib.contextmanager
+def _tmpfs(where: Path, kilobytes: int, *, read_only: bool = False):
+    where.mkdir()
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={kilobytes}k", "tmpfs",
+                           str(where)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip() or 'not root'})")
+    try:
+        (where / "out").mkdir()
+        if read_only:
+            subprocess.run(["mount", "-o", "remount,ro", str(where)], check=True)
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def _fill(fs: Path, leave_kib: int) -> None:
+    """Fill the file system up to `leave_kib` KiB free."""
+    free = os.statvfs(fs).f_bavail * os.statvfs(fs).f_frsize
+    (fs / "fill").write_bytes(b"\0" * max(0, free - leave_kib * 1024))
+
+
+FULL = re.compile(r"fjmj (run|sweep|bench): error: cannot write (\S+): No space left on "
+                  r"device\n")
+
+
+@pytest.mark.parametrize(("outputs", "duration", "leave", "failing"), [
+    ('["mcap", "rrd"]', 20.0, 256, r".*/run\.(mcap|rrd)\.partial"),
+    ('["rrd"]', 20.0, 256, r".*/run\.rrd\.partial"),
+    ('["mcap", "figures"]', 0.5, 560, r".*/figures/[a-z0-9_]+\.png"),
+])
+def test_a_run_on_a_full_disk_is_one_line_and_exit_2(tmp_path, capsys, outputs, duration,
+                                                      leave, failing):
+    """The MCAP, the .rrd (whose Rerun writer says why only in its log, which is off in the
+    writer process) and a figure, each the first to find the disk full."""
+    with _tmpfs(tmp_path / "fs", 2048) as fs:
+        _fill(fs, leave)
+        code = cli.main(["run", str(SCEN), "--out", str(fs / "out"), "--quiet",
+                         "--set", f"run.duration={duration}",
+                         "--set", f"record.outputs={outputs}"])
+        err = capsys.readouterr().err
+        m = FULL.fullmatch(err)
+        assert code == 2 and m is not None, err
+        assert re.fullmatch(failing, m.group(2)), err
+        assert not (fs / "out" / "summary.json").exists()
+        assert not (fs / "out" / "run.rrd.partial").exists()  # removed, not left half-written
+
+
+@pytest.mark.parametrize("verb", [
+    ["sweep", str(SCEN), "--grid", "controller.H=2,3", "--set", "run.duration=0.2"],
+    ["bench", "--episodes", "1", "--controllers", "pd_gravity"]])
+def test_sweep_and_bench_on_a_full_disk_are_one_line_and_exit_2(tmp_path, capsys, verb):
+    """With no room at all the lock file's record fails; with a little, a journal row, the
+    tables or a plot (whichever is first): each names its file."""
+    with _tmpfs(tmp_path / "fs", 1024) as fs:
+        out = fs / "out"
+        _fill(fs, 0)
+        code = cli.main([*verb, "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and err == (f"fjmj {verb[0]}: error: --out {out}: cannot write its "
+                                     f"lock file {fs / '.out.lock'} (No space left on "
+                                     "device)\n"), err
+        (fs / "fill").unlink()
+        _fill(fs, 12)
+        code = cli.main([*verb, "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        m = FULL.fullmatch(err)
+        assert code == 2 and m is not None, err
+        assert m.group(2).startswith(str(out)), err
+
+
+@pytest.mark.parametrize(("kib", "failing"), [
+    (64, r"the recorder's shared memory \(\d+ bytes\)"),  # a memfd is limited too
+    (3500, r".*/run\.(mcap|rrd)\.partial"),  # 20 s: 12.9 MB of MCAP, 14.8 MB of .rrd
+])
+def test_a_file_size_limit_is_one_line_and_exit_2(tmp_path, kib, failing):
+    """RLIMIT_FSIZE (SIGXFSZ ignored, so a write past it fails with EFBIG) in the console
+    script and the processes it forks."""
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (kib * 1024, kib * 1024))
+
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "fjmj.cli", "run", str(SCEN), "--out",
+                           str(out), "--quiet"], capture_output=True, text=True, timeout=300,
+                          preexec_fn=limit,
+                          env={**os.environ, "PYTHONPATH": str(ROOT / "src"),
+                               "MUJOCO_GL": "disable"})
+    assert proc.returncode == 2, proc.stderr
+    assert re.fullmatch(rf"fjmj run: error: cannot write {failing}: File too large\n",
+                        proc.stderr), proc.stderr
+    assert not (out / "summary.json").exists()
+
+
+def test_a_read_only_file_system_is_one_line_and_exit_2(tmp_path, capsys):
+    with _tmpfs(tmp_path / "fs", 256, read_only=True) as fs:
+        out = fs / "out"
+        cases = [
+            (["run", str(SCEN), "--quiet"], f"--out {out}: cannot write in {out} (a read-only "
+                                            "file system)"),
+            (["sweep", str(SCEN), "--grid", "controller.H=2,3", "--quiet"],
+             f"--out {out}: cannot write in {out} (a read-only file system)"),
+            (["bench", "--episodes", "1", "--quiet"],
+             f"--out {out}: cannot write in {out} (a read-only file system)"),
+        ]
+        for args, message in cases:
+            code = cli.main([*args, "--out", str(out)])
+            err = capsys.readouterr().err
+            assert code == 2 and err == f"fjmj {args[0]}: error: {message}\n", err
+        code = cli.main(["export-model", "-o", str(out / "m.xml")])
+        err = capsys.readouterr().err
+        assert code == 2 and err == (f"fjmj export-model: error: -o {out / 'm.xml'}: cannot "
+                                     "write: Read-only file system\n"), err
