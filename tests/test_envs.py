@@ -419,3 +419,39 @@ def test_dm_env_timesteps_discounts_cost_and_seeds():
     with pytest.raises(fe.EnvError) as err:
         fe.DmEnv(PAPER, seed=-1)
     assert str(err.value) == "seed: expected an int >= 0 or None, got -1"
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "analytic"])
+@pytest.mark.parametrize("make", ["gym", "gym.make", "dm_env"])
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_env_is_independent(plant, make, how):
+    """copy.deepcopy and a pickle round trip mid-episode give an env of its own (issue 22,
+    item 5: the copy's step used to move the original's plant): 10 steps of the copy leave the
+    original's state as it was, and the original then takes the same 10 steps to the same
+    bits."""
+    import copy
+    import pickle
+
+    overrides = ["run.duration=0.1"]
+    if make == "gym":
+        env = fe.FjmjEnv(PAPER, overrides=overrides, plant=plant)
+    elif make == "gym.make":
+        env = gymnasium.make("fjmj/Paper2Link-v0", overrides=overrides, plant=plant)
+    else:
+        env = fe.DmEnv(PAPER, overrides=overrides, plant=plant)
+    core = env.unwrapped.core if make != "dm_env" else env.core
+
+    def step(e, action):
+        out = e.step(action)
+        return out[0]["y"] if make != "dm_env" else out.observation["y"]
+
+    env.reset(seed=3) if make != "dm_env" else env.reset()
+    for _ in range(5):
+        step(env, np.ones(2))
+    twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
+    before = core.state()
+    theirs = [step(twin, np.full(2, 3.0)) for _ in range(10)]
+    assert np.array_equal(core.state(), before)
+    ours = [step(env, np.full(2, 3.0)) for _ in range(10)]
+    assert all(np.array_equal(a, b) for a, b in zip(theirs, ours, strict=True))
+    assert not np.array_equal(ours[0], ours[-1])  # it moved

@@ -123,6 +123,17 @@ class MujocoPlant:
         """Number of links."""
         return self.params.n
 
+    def __getstate__(self) -> dict:
+        """For copy.deepcopy and pickle: everything but the live view into data (MjModel and
+        MjData copy and pickle themselves)."""
+        state = self.__dict__.copy()
+        del state["warning_counts"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.warning_counts = self.data.warning.number
+
     def reset(self, x0: np.ndarray | None = None, *, time: float = 0.0) -> None:
         """Reset MuJoCo to the state x0 (4n,) (zero by default) and recompute derived quantities."""
         mujoco.mj_resetData(self.model, self.data)
@@ -234,6 +245,10 @@ class AnalyticPlant:
         self._d = np.zeros(params.n)
         self._tip = np.zeros(params.n)  # N·m, J_tip^T F held over the control step
         self._rk4 = None  # dynamics.rk4_stepper(), resolved at the first step
+
+    def __getstate__(self) -> dict:
+        """For copy.deepcopy and pickle: the compiled stepper is resolved again after."""
+        return {**self.__dict__, "_rk4": None}
 
     @property
     def n(self) -> int:

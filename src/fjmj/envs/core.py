@@ -131,6 +131,21 @@ class EnvCore:
         self._obs_row = 0  # the row the last observation came from
         self._began = self._ended = 0.0  # perf_counter s: the episode's start and end
 
+    def __getstate__(self) -> dict:
+        """For copy.deepcopy and pickle (planning and tree search copy environments): the
+        plant, the episode's arrays and everything else, without the control step's closures,
+        which `__setstate__` builds again on the copy's own plant and arrays. A copy is an
+        independent environment: stepping it never moves the original."""
+        state = self.__dict__.copy()
+        state.pop("_observe", None)
+        state.pop("_actuate", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self._ctx is not None:
+            self._observe, self._actuate = runner.control_step(self._ctx)
+
     @property
     def done(self) -> bool:
         """True once the episode terminated or was truncated."""
