@@ -398,3 +398,31 @@ def test_an_edited_scenario_text_fails_the_data_crc(run, tmp_path):
     with pytest.raises(RecordingError, match=r"damaged data section at bytes 0-\d+ "
                                              r"\(CRC mismatch\)"):
         load(_write(tmp_path, bad))
+
+
+def test_recover_says_how_its_input_ended(run, tmp_path, capsys):
+    """Its report names the reason (issue 22, item 14: it ended in "input ended: " with
+    nothing after it for a file cut at a record boundary, as a killed run leaves it), and a
+    file cut right after the magic bytes is called cut, not "not an fjmj recording"."""
+    data, _, chunks, _ = run
+    out = tmp_path / "recovered.mcap"
+    boundary = chunks[2].chunk_start_offset + chunks[2].chunk_length  # a message index next
+    cases = [
+        (data, "the input was complete"),
+        (data[: chunks[3].chunk_start_offset], "the input ended after a whole record "
+                                               "(nothing of it was cut)"),
+        (data[: chunks[3].chunk_start_offset + 50],
+         f"the input ended early: cut at byte {chunks[3].chunk_start_offset} of "
+         f"{chunks[3].chunk_start_offset + 50}: its last record is incomplete"),
+    ]
+    assert boundary <= chunks[3].chunk_start_offset
+    for body, tail in cases:
+        src = _write(tmp_path, body, "cut.mcap.partial")
+        capsys.readouterr()
+        assert cli.main(["recover", str(src), "-o", str(out)]) == 0
+        assert capsys.readouterr().out.endswith(f"; {tail}\n")
+    src = _write(tmp_path, data[:8], "magic.mcap.partial")
+    assert cli.main(["recover", str(src), "-o", str(out)]) == 2
+    assert capsys.readouterr().err == (
+        f"fjmj recover: error: {src}: cut right after its MCAP magic (byte 8), before its "
+        "first complete block of control steps: nothing to recover\n")

@@ -314,6 +314,8 @@ def _scan(path: Path) -> _Scan:
                 memoryview(data)[footer.summary_start : footer_pos + _FOOTER - 4]):
             skip_summary = (footer.summary_start, footer_pos)
     pos = len(MCAP0_MAGIC)
+    if len(data) == pos:
+        out.stopped = f"cut right after its MCAP magic (byte {pos})"
     while pos < len(data) and not out.complete:
         if skip_summary is not None and pos == skip_summary[0]:
             out.damaged.append(Damage(*skip_summary, "summary", "CRC mismatch"))
