@@ -418,6 +418,17 @@ def _speaks_grpc(conn: socket.socket) -> bool:
     return head[3] == 0x04 and head[4] & 0x01 == 0  # a SETTINGS frame, not its ACK
 
 
+class _Without(logging.Filter):
+    """Drops the log records whose message contains `text`."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__()
+        self.text = text
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.text not in record.getMessage()
+
+
 #: The address `join_ray` joined (this process's Ray connection, which `run_ray` ends).
 _joined: str | None = None
 
@@ -444,9 +455,15 @@ def join_ray(address: str) -> None:
         except BaseException as exc:
             box["error"] = exc
 
+    # Joined from a thread, so that a cluster that never answers cannot hold the sweep; Ray
+    # then leaves SIGTERM to fjmj (which ends a sweep or bench itself) and says so: not said.
+    worker_log = logging.getLogger("ray._private.worker")
+    quiet = _Without("SIGTERM handler is not set")
+    worker_log.addFilter(quiet)
     thread = threading.Thread(target=init, name="fjmj-ray-join", daemon=True)
     thread.start()
     thread.join(RAY_JOIN_TIMEOUT)
+    worker_log.removeFilter(quiet)
     if thread.is_alive():
         raise SweepError(f"--address {address}: no Ray cluster answered within "
                          f"{RAY_JOIN_TIMEOUT:g} s")
