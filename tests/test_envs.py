@@ -455,3 +455,24 @@ def test_a_copied_env_is_independent(plant, make, how):
     ours = [step(env, np.full(2, 3.0)) for _ in range(10)]
     assert all(np.array_equal(a, b) for a, b in zip(theirs, ours, strict=True))
     assert not np.array_equal(ours[0], ours[-1])  # it moved
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_an_action_outside_its_box_is_clipped_to_it(normalize):
+    """plant.ctrl_limit = 10 N·m: a normalized 5.0 was applied as 50 N·m (issue 22, item 14),
+    recorded and rewarded as such. Now it is the limit, exactly as an action of 1.0 (10 N·m
+    unnormalized) is: the same observations, rewards and recorded u, bit for bit."""
+    over = ["run.duration=0.05", "plant.ctrl_limit=[10.0, 10.0]"]
+    big, edge = (np.array([5.0, -5.0]), np.array([1.0, -1.0])) if normalize else \
+        (np.array([50.0, -50.0]), np.array([10.0, -10.0]))
+    runs = []
+    for action in (big, edge):
+        env = fe.FjmjEnv(PAPER, overrides=over, normalize_actions=normalize)
+        env.reset(seed=1)
+        steps = [env.step(action) for _ in range(10)]
+        runs.append((steps, env.core.result()))
+    (a, ra), (b, rb) = runs
+    for sa, sb in zip(a, b, strict=True):
+        assert np.array_equal(sa[0]["y"], sb[0]["y"]) and sa[1] == sb[1]
+    assert np.array_equal(ra["u"][:10], rb["u"][:10])
+    assert np.array_equal(ra["u"][:10], np.tile([10.0, -10.0], (10, 1)))

@@ -335,3 +335,19 @@ def test_diagnostic_limit_matches_the_memory_check():
     with pytest.raises(runner.ControllerError, match="over the 4 GiB"):
         runner._check_memory(3_600_000, 2, {"d": (guard.MAX_DIAGNOSTIC_NUMBERS,)})
     runner._check_memory(20_000, 2, {"d": (guard.MAX_DIAGNOSTIC_NUMBERS,)})  # 1.6 GB: allowed
+
+
+@pytest.mark.parametrize(("controller", "message"), [
+    ("os:getcwd", "controller 'os:getcwd': the factory raised TypeError: "),
+    ("evilplug:badshape", "controller 'evilplug:badshape': diagnostic_shapes(): 'bad' must be "
+                          "a tuple of whole numbers >= 0, got 'x'"),
+    ("evilplug:units_raise", "controller 'evilplug:units_raise': diagnostic_units() raised "
+                             "RuntimeError: boom\\nsecond line"),
+])
+def test_validate_builds_the_controller(plug, capsys, controller, message):
+    """validate said "ok" for os:getcwd, never calling the factory (issue 22, item 14)."""
+    code = cli.main(["validate", str(SCEN), "--controller", controller])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"fjmj validate: error: {message}") \
+        and err.count("\n") == 1, err
+    assert cli.main(["validate", str(SCEN), "--controller", "evilplug:call_raise"]) == 0

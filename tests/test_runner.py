@@ -173,3 +173,29 @@ def test_allocate_for_the_grid_leaves_exactly_the_grid_arrays_unfilled():
     for key in ("x", "y", "u", "d", "margin"):
         assert np.all(np.isnan(b[key])), key
     assert np.all(np.isnan(diag_b))
+
+
+def test_a_state_exactly_on_its_bound_is_said_to_reach_it():
+    """A margin of exactly 0 is a violation (the bounds are open); its message said "by -0"
+    (issue 22, item 14). Amount 0.0 (not -0.0), and the side it reached."""
+    from fjmj import runner
+    from fjmj.constraints import Bounds
+
+    n = 2
+    upper = np.full((4, n), 0.5)
+    bounds = Bounds(lower=upper.copy(), upper=upper, d_lower=np.zeros((4, n)),
+                    d_upper=np.zeros((4, n)), dd_lower=np.zeros((4, n)),
+                    dd_upper=np.zeros((4, n)))
+    values = np.zeros((4, n))
+    values[0, 1] = 0.5
+    margin = np.ones((4, n))
+    margin[0, 1] = 0.0
+    v = runner._violation(margin, 0.25, values, bounds)
+    assert v.amount == 0.0 and np.copysign(1.0, v.amount) == 1.0 and v.side == "upper"
+    status, message, _, rows = runner._violated(v, 250)
+    assert status == "constraint_violated" and rows == 251
+    assert message == "z1 of joint 2 reached its upper bound at t = 0.25 s"
+    margin[0, 1] = -0.125
+    values[0, 1] = 0.625
+    message = runner._violated(runner._violation(margin, 0.25, values, bounds), 250)[1]
+    assert message == "z1 of joint 2 left its bounds at t = 0.25 s by 0.125"

@@ -185,3 +185,21 @@ def test_scaled_tables_equal_the_tables_scaled():
     assert json.dumps(tune.with_values({"kind": "x", "observer": {"kind": "exact"}},
                                        {"observer.gain": 7.0, "H": 2.0}), sort_keys=True) == \
         '{"H": 2.0, "kind": "x", "observer": {"gain": 7.0, "kind": "exact"}}'
+
+
+def test_search_grids_do_not_overflow_on_large_finite_bounds():
+    """low·high and high - low overflow for bounds near the float64 limit (issue 22, item 14:
+    a midpoint overflowed); the grid is then computed another way, finite and in range."""
+    import math
+
+    from fjmj.search import Search
+
+    for s in (Search(-1e308, 1e308, log=False), Search(1e-300, 1e308), Search(1e300, 1e308)):
+        for points in (1, 2, 5):
+            values = s.grid(points)
+            assert len(values) == points and all(math.isfinite(v) and s.contains(v)
+                                                 for v in values), (s, values)
+    assert Search(-1e308, 1e308, log=False).grid(1) == [0.0]
+    assert Search(-1e308, 1e308, log=False).grid(3) == [-1e308, 0.0, 1e308]
+    assert Search(1e300, 1e308).grid(1) == [pytest.approx(1e304, rel=1e-12)]
+    assert Search(1.0, 4.0, log=False).grid(4) == [1.0, 2.0, 3.0, 4.0]

@@ -111,8 +111,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    """Check a scenario file without running it."""
+    """Check a scenario file without running it; its controller is built (the factory of a
+    plug-in called, its diagnostics table checked) as a run would."""
     scen = _load(args.scenario, args.set, args.controller)
+    controller = scen.build_controller()
+    controller.diagnostic_shapes()
+    controller.diagnostic_units()
     print(f"{args.scenario}: ok ({scen.params.n} links, {scen.plant.kind} plant, "
           f"controller {scen.controller_kind}, {scen.run.duration:g} s)")
     return 0

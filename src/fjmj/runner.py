@@ -50,7 +50,7 @@ class Violation:
         value: the quantity's value there (units of the state).
         bound: the bound it crossed (signed: -F_j1 for the lower side).
         side: "upper" or "lower".
-        amount: how far outside, > 0 (units of the state).
+        amount: how far outside, >= 0 (0: on the bound; units of the state).
     """
 
     state: str
@@ -508,8 +508,11 @@ def _compiled_chunk(ctx: _Context, loop) -> Chunk:
 
 
 def _violated(violation: Violation, k: int) -> tuple:
-    message = (f"{violation.state} of joint {violation.joint} left its bounds "
-               f"at t = {violation.time:.6g} s by {violation.amount:.3g}")
+    where = f"{violation.state} of joint {violation.joint}"
+    if violation.amount > 0:
+        message = f"{where} left its bounds at t = {violation.time:.6g} s by {violation.amount:.3g}"
+    else:  # a margin of exactly 0 (the bounds are open): on the bound, not "by -0"
+        message = f"{where} reached its {violation.side} bound at t = {violation.time:.6g} s"
     return Status.CONSTRAINT_VIOLATED, message, violation, k + 1
 
 
@@ -619,4 +622,9 @@ def _violation(margin: np.ndarray, t: float, values: np.ndarray, bounds) -> Viol
     bound = float(bounds.upper[j, i]) if side == "upper" else -float(bounds.lower[j, i])
     return Violation(state=STATE_NAMES[j].split(" ")[0], description=STATE_NAMES[j],
                      joint=int(i) + 1, time=float(t), value=value, bound=bound, side=side,
-                     amount=float(-margin[j, i]))
+                     amount=_outside(float(-margin[j, i])))
+
+
+def _outside(amount: float) -> float:
+    """How far outside: `amount`, or 0.0 (never -0.0) on the bound."""
+    return amount if amount > 0 else 0.0

@@ -41,13 +41,25 @@ class Search:
 
     def grid(self, points: int) -> list[float]:
         """`points` values from low to high, evenly spaced in log(value) when `log`."""
+        # low·high and high - low may overflow where low and high do not: then the same
+        # values are computed another way (the usual way otherwise, for the same bits).
+        span = self.high - self.low
         if points <= 1:
-            mid = math.sqrt(self.low * self.high) if self.log else 0.5 * (self.low + self.high)
-            return [mid]
-        if self.log:
+            if self.log:
+                mid = math.sqrt(self.low * self.high)
+                if not math.isfinite(mid):
+                    mid = math.exp(0.5 * (math.log(self.low) + math.log(self.high)))
+                return [mid]
+            return [0.5 * (self.low + self.high) if math.isfinite(span)
+                    else 0.5 * self.low + 0.5 * self.high]
+        if self.log:  # the ends exactly low and high (exp(log(x)) may round off x)
             a, b = math.log(self.low), math.log(self.high)
-            return [math.exp(a + (b - a) * i / (points - 1)) for i in range(points)]
-        return [self.low + (self.high - self.low) * i / (points - 1) for i in range(points)]
+            inner = [math.exp(a + (b - a) * i / (points - 1)) for i in range(1, points - 1)]
+            return [self.low, *(min(max(v, self.low), self.high) for v in inner), self.high]
+        last = points - 1
+        if math.isfinite(span):
+            return [self.low + span * i / last for i in range(points)]
+        return [self.low * ((last - i) / last) + self.high * (i / last) for i in range(points)]
 
 
 def toml_key(field: dataclasses.Field) -> str:

@@ -182,7 +182,10 @@ class EnvCore:
         return self._observation(0, y_used, ref)
 
     def torque(self, action) -> np.ndarray:
-        """u (n,) N·m of an action (u itself, or u / limit when normalized).
+        """u (n,) N·m of an action (u itself, or u / limit when normalized), clipped to the
+        action Box where the scenario has plant.ctrl_limit: MuJoCo would saturate u there
+        anyway, and the recorded u and the reward's u are then the u applied (a normalized
+        5.0 is the limit, not 5 × the limit).
 
         Raises:
             EnvError: not n finite numbers.
@@ -191,7 +194,10 @@ class EnvCore:
         arr = runner.checked_control(action, self.n, name="action", unit=unit, error=EnvError)
         if not np.all(np.isfinite(arr)):
             raise EnvError(f"action must be finite numbers ({unit}), got {arr.tolist()}")
-        return arr * self.limit if self.normalize else arr.copy()  # asarray may not copy
+        if self.limit is None:
+            return arr.copy()  # asarray may not copy
+        clipped = np.clip(arr, -self.action_bound, self.action_bound)
+        return clipped * self.limit if self.normalize else clipped
 
     def act(self, action) -> tuple[dict[str, np.ndarray], float, float, bool, bool]:
         """Apply `action` over one control period; (observation, reward, cost, terminated,

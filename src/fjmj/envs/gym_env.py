@@ -32,9 +32,10 @@ class FjmjEnv(gymnasium.Env):
             (q, q̇, θ, θ̇; rad, rad/s) after the sensor model and the measurement delay, what
             the scenario's controller is given. All but ``time`` are unbounded.
         action: ``Box`` (n,), u in N·m within ±plant.ctrl_limit when the scenario has one
-            (MuJoCo saturates u there, as in ``fjmj run``), else ±`UNLIMITED_ACTION_BOUND`
+            (an action outside is clipped to the Box, where MuJoCo would saturate u: the
+            recorded u and the reward's are the u applied), else ±`UNLIMITED_ACTION_BOUND`
             (1000 N·m, declared only: u is applied as given); with ``normalize_actions`` the
-            Box is [−1, 1] and u = action · ctrl_limit.
+            Box is [−1, 1] (clipped likewise) and u = action · ctrl_limit.
 
     Reward −(w Σ z1² + ρ Σ u²) per step, z1 of the true state of the returned observation
     (w = `tracking_weight`, default 1 rad⁻²; ρ = `control_weight`, default 1e-4 (N·m)⁻²).
