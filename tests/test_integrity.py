@@ -426,3 +426,59 @@ def test_recover_says_how_its_input_ended(run, tmp_path, capsys):
     assert capsys.readouterr().err == (
         f"fjmj recover: error: {src}: cut right after its MCAP magic (byte 8), before its "
         "first complete block of control steps: nothing to recover\n")
+
+
+def _edit_metadata(data: bytes, key: str, old: str, new: str) -> bytes:
+    """`data` with the metadata value `old` of `key` replaced by `new` (of the same length,
+    so that every offset stays)."""
+    assert len(old) == len(new)
+    before = key.encode() + struct.pack("<I", len(old)) + old.encode()
+    at = data.index(before)
+    assert data.count(before) == 1
+    return data[:at] + key.encode() + struct.pack("<I", len(new)) + new.encode() \
+        + data[at + len(before):]
+
+
+def test_foreign_metadata_is_refused_in_one_line(run, tmp_path, capsys):
+    """A control_period of "nan" or a view_rate of "0" in a file's fjmj.run metadata (issue
+    22, item 12: a traceback, exit 1): one line, exit 2, for load and for view --save."""
+    data = run[0]
+    cases = [("control_period", "0.001", "  nan", "load"),
+             ("control_period", "0.001", "-0.01", "load"),
+             ("view_rate", "50.0", "0.00", "view")]
+    for key, old, new, where in cases:
+        src = _write(tmp_path, _edit_metadata(data, key, old, new), f"{key}.mcap")
+        message = (f"{src}: the fjmj.run metadata's {key} must be a finite number > 0, got "
+                   f"{new!r}")
+        with pytest.raises(RecordingError) as err:
+            if where == "load":
+                load(src, allow_damaged=True)
+            else:
+                from fjmj.recording.viewer import rrd_from_recording
+
+                rrd_from_recording(load(src, allow_damaged=True), tmp_path / "x.rrd")
+        assert str(err.value) == message
+        capsys.readouterr()
+        code = cli.main(["view", str(src), "--save", str(tmp_path / "v.rrd"),
+                         "--allow-damaged"])
+        err_text = capsys.readouterr().err
+        assert code == 2 and err_text.endswith(f"error: {message}\n"), err_text
+
+
+def test_a_damaged_file_cannot_claim_more_steps_than_its_run_had(run, tmp_path):
+    """fjmj.result's n_samples edited upwards in a damaged file (issue 22, item 12: 1e14 of
+    them allocated 104 PiB with --allow-damaged): at most the run's duration over its control
+    period (3000 here), and never more than a run's memory budget."""
+    from fjmj.recording.mcap_reader import _most_steps
+
+    data, _, chunks, _ = run
+    edited = _edit_metadata(data, "n_samples", "3000", "9999")
+    damaged = _zero(edited, chunks[2].chunk_start_offset + 200)
+    src = _write(tmp_path, damaged, "claims.mcap")
+    with pytest.raises(RecordingError, match=r": fjmj\.result says 9999 steps, more than its "
+                       r"run can hold \(3000: its duration, or the memory a run may take\)$"):
+        load(src, allow_damaged=True)
+    honest = _write(tmp_path, _zero(data, chunks[2].chunk_start_offset + 200), "honest.mcap")
+    assert load(honest, allow_damaged=True).result.n_samples == STEPS
+    assert _most_steps({"duration": "1e30", "control_period": "0.001"}, 1e-3, 200) == \
+        (4 * 2**30) // (8 * 200)  # 2 684 354 steps of 200 numbers in 4 GiB, not 1e33

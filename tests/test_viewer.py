@@ -228,3 +228,15 @@ def test_a_signal_to_view_web_stops_both_servers(tiny_rrd, sig):
                      "(--port sets it)",
                      f"fjmj view: warning: port {grpc_default} is in use; serving on {grpc} "
                      "(--grpc-port sets it)", *stop]
+
+
+def test_view_refuses_an_rrd_that_is_not_one(tmp_path, capsys):
+    """view --save garbage.rrd copied the garbage with exit 0 (issue 22, item 14)."""
+    from fjmj import cli
+
+    bad = tmp_path / "garbage.rrd"
+    bad.write_bytes(b"not a recording at all\n")
+    code = cli.main(["view", str(bad), "--save", str(tmp_path / "copy.rrd")])
+    assert code == 2 and capsys.readouterr().err == (
+        f"fjmj view: error: {bad}: not a Rerun recording (no RRF magic bytes at its start)\n")
+    assert not (tmp_path / "copy.rrd").exists()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import struct
 import tempfile
@@ -49,7 +50,7 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
-from fjmj.errors import UserError, check_name_length, check_output_path, umask
+from fjmj.errors import UserError, check_name_length, check_output_path, one_line, umask
 from fjmj.recording import columns
 from fjmj.recording.mcap_writer import (
     BLOCK_ENCODING,
@@ -553,11 +554,18 @@ def _recording(path: Path, scan: _Scan, *, allow_damaged: bool) -> Recording:
     meta = {m.name: dict(m.metadata) for m in scan.metadata}
     total = expected
     said = meta.get("fjmj.result", {}).get("n_samples")
+    run = meta.get("fjmj.run", {})
+    dt = metadata_number(path, run, "control_period", "nan")
     if said is not None and said != str(expected):
         if not (scan.damaged and said.isdigit() and int(said) > expected):
             raise RecordingError(f"{path}: the blocks cover {expected} steps but fjmj.result "
                                  f"says {said[:20]}")
         total = int(said)
+        most = _most_steps(run, dt, width)
+        if total > most:  # an edited or damaged count: never allocate for it
+            raise RecordingError(f"{path}: fjmj.result says {said[:20]} steps, more than its "
+                                 f"run can hold ({most}: its duration, or the memory a run "
+                                 "may take)")
         lost.append((expected, total))
     # Damage after the last block, in a file that does not say how many steps it had: the
     # steps from `total` on may have been in it.
@@ -567,17 +575,48 @@ def _recording(path: Path, scan: _Scan, *, allow_damaged: bool) -> Recording:
         block = np.frombuffer(payload, dtype="<f8", offset=BLOCK_HEADER.size).reshape(width, -1)
         data[:, start : start + block.shape[1]] = block
     status, message, violation, wall = _outcome(path, meta, total)
-    run = meta.get("fjmj.run", {})
-    try:
-        dt = float(run.get("control_period", "nan"))
-    except ValueError:
-        raise RecordingError(f"{path}: unreadable fjmj.run metadata (control_period)") from None
     result = RunResult(status=status, message=message, plant=run.get("plant", "mujoco"),
                        n_samples=total, dt=dt, wall_time=wall, violation=violation,
                        arrays=columns.unflatten(data, layout))
     return Recording(path=path, result=result, metadata=meta, complete=scan.complete,
                      layout=layout, damaged=tuple(scan.damaged), lost_steps=tuple(lost),
                      lost_after=total if open_end else None)
+
+
+def metadata_number(path: Path, run: dict, key: str, default: str) -> float:
+    """The fjmj.run metadata's `key` as a finite number > 0 (`default` when absent, NaN
+    allowed only as that default: an older file without it).
+
+    Raises:
+        RecordingError: unreadable, or not finite and > 0.
+    """
+    text = run.get(key, default)
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        value = None
+    if key not in run and text == default:
+        return value
+    if value is None or not (math.isfinite(value) and value > 0):
+        raise RecordingError(f"{path}: the fjmj.run metadata's {key} must be a finite number "
+                             f"> 0, got {one_line(repr(text), 40)}")
+    return value
+
+
+def _most_steps(run: dict, dt: float, width: int) -> int:
+    """The most control steps a run of this file's metadata can have had: its duration over
+    its control period (when both are known), and at most what `scenario.MAX_RUN_BYTES`
+    holds at `width` numbers a step."""
+    from fjmj.scenario import MAX_RUN_BYTES
+
+    most = MAX_RUN_BYTES // (8 * max(width, 1))
+    try:
+        duration = float(run["duration"])
+        if math.isfinite(duration) and duration > 0 and math.isfinite(dt) and dt > 0:
+            most = min(most, round(duration / dt))
+    except (KeyError, TypeError, ValueError):
+        pass
+    return most
 
 
 def load(path: str | Path, *, allow_damaged: bool = False) -> Recording:

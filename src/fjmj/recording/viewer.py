@@ -26,7 +26,7 @@ from pathlib import Path
 from fjmj import interrupts
 from fjmj.errors import UserError, check_name_length, check_output_path, one_line
 from fjmj.params import RobotParams
-from fjmj.recording.mcap_reader import Recording, RecordingError, load
+from fjmj.recording.mcap_reader import Recording, RecordingError, load, metadata_number
 from fjmj.recording.mcap_writer import PARTIAL_SUFFIX
 
 
@@ -54,9 +54,9 @@ def rrd_from_recording(rec: Recording, out: str | Path) -> Path:
     run = rec.metadata.get("fjmj.run", {})
     if "params" not in run:
         raise RecordingError(f"{rec.path}: no robot parameters in the fjmj.run metadata")
+    view_rate = metadata_number(rec.path, run, "view_rate", "50")
     try:
         params = RobotParams.from_dict(json.loads(run["params"]))
-        view_rate = float(run.get("view_rate", "50"))
     except (ValueError, KeyError, TypeError) as exc:
         raise RecordingError(f"{rec.path}: unreadable robot parameters or view rate in the "
                              f"fjmj.run metadata ({type(exc).__name__})") from None
@@ -83,9 +83,9 @@ def ensure_rrd(path: str | Path, *, allow_damaged: bool = False) -> tuple[Path, 
     if path.suffix == ".rrd":
         if not path.exists():
             raise RecordingError(f"{path}: no such file")
-        return path, ""
+        return _checked_rrd(path), ""
     if path.is_dir() and (path / "run.rrd").exists():
-        return path / "run.rrd", ""
+        return _checked_rrd(path / "run.rrd"), ""
     mcap = find_mcap(path)
     rrd = mcap.with_name(mcap.name.removesuffix(PARTIAL_SUFFIX)).with_suffix(".rrd")
     if rrd.exists():
@@ -94,6 +94,26 @@ def ensure_rrd(path: str | Path, *, allow_damaged: bool = False) -> tuple[Path, 
     if rec.damaged:
         rrd = rrd.with_suffix(".damaged.rrd")
     return rrd_from_recording(rec, rrd), rec.damage_note
+
+
+#: The first bytes of a Rerun recording (its file header: "RRF" and a format digit).
+RRD_MAGIC = b"RRF"
+
+
+def _checked_rrd(path: Path) -> Path:
+    """`path`, if it starts as a Rerun recording does.
+
+    Raises:
+        RecordingError: it cannot be read, or does not start with RRD_MAGIC.
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read: {exc.strerror}") from None
+    if head[:3] != RRD_MAGIC or not head[3:4].isdigit():
+        raise RecordingError(f"{path}: not a Rerun recording (no RRF magic bytes at its start)")
+    return path
 
 
 def save_rrd(rrd: Path, target: str | Path) -> Path:
