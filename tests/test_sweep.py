@@ -361,3 +361,59 @@ def test_a_ray_client_address_without_the_client_is_refused(tmp_path, capsys):
                                  "client (`pip install 'ray[client]'`); or give the cluster's "
                                  "GCS address HOST:PORT"), err
     assert not out.exists()
+
+
+def _edited(row: dict, change) -> dict:
+    row = dict(row)
+    change(row)
+    return row
+
+
+@pytest.mark.parametrize(("edit", "why"), [
+    (lambda r: r.pop("status"), "'status' must be a string"),
+    (lambda r: r.update(steps="many"), "'steps' must be a whole number >= 0"),
+    (lambda r: r.update(steps=True), "'steps' must be a whole number >= 0"),
+    (lambda r: r.pop("rms_z1_after_settle"), "no 'rms_z1_after_settle'"),
+    (lambda r: r.update(rms_z1_after_settle="0.1"),
+     "'rms_z1_after_settle' must be a number or null"),
+    (lambda r: r.update(run=999), "run 999 is not one of the plan's runs"),
+])
+def test_a_hand_edited_journal_is_refused_on_resume(reference, tmp_path, edit, why):
+    """A row edited by hand (issue 22, item 12: a traceback, or run 999 counted as done)."""
+    out = tmp_path / "edited"
+    out.mkdir()
+    rows = _journal(reference)
+    rows[1] = _edited(rows[1], edit)
+    journal = out / "results.jsonl"
+    journal.write_text("".join(json.dumps(r) + "\n" for r in rows[:3]))
+    before = journal.read_bytes()
+    code, err = sweep([*SWEEP, "--out", str(out), "--resume"])
+    assert code == 2 and err == (f"--resume: {journal}: line 2 is not a whole sweep row "
+                                 f"({why}); leave out --resume to start over"), err
+    assert journal.read_bytes() == before
+
+
+@pytest.mark.parametrize(("run", "kind"), [(-5, "negative"), (1e23, "float"), (True, "bool")])
+def test_a_journal_row_with_a_bad_run_index_is_refused(reference, tmp_path, run, kind):
+    out = tmp_path / kind
+    out.mkdir()
+    rows = _journal(reference)
+    rows[0] = dict(rows[0], run=run)
+    journal = out / "results.jsonl"
+    journal.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    code, err = sweep([*SWEEP, "--out", str(out), "--resume"])
+    assert code == 2 and err == f"--resume: {journal}: line 1 is not a sweep row", err
+
+
+def test_an_unreadable_journal_is_refused_on_resume(tmp_path):
+    out = tmp_path / "bytes"
+    out.mkdir()
+    (out / "results.jsonl").write_bytes(b'{"run": 0, "fingerprint": "\xff\xfe"}\n')
+    code, err = sweep([*SWEEP, "--out", str(out), "--resume"])
+    assert code == 2 and err == (f"--resume: {out / 'results.jsonl'}: not UTF-8 text (byte "
+                                 "27); leave out --resume to start over"), err
+    folder = tmp_path / "folder"
+    (folder / "results.jsonl").mkdir(parents=True)
+    code, err = sweep([*SWEEP, "--out", str(folder), "--resume"])
+    assert code == 2 and err.startswith(f"--out {folder}: holds 'results.jsonl', which fjmj "
+                                        "sweep does not write"), err  # the folder's check

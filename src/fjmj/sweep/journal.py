@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from fjmj.errors import with_filename
+from fjmj.errors import one_line, with_filename
 from fjmj.summary import strict, write_text
 from fjmj.sweep.executors import execute
 from fjmj.sweep.spec import RunJob, SweepError
@@ -43,16 +43,30 @@ class Journaled:
     signum: int | None = None
 
 
-def read_journal(path: Path, fp: str, what: str = "sweep") -> dict[int, dict]:
+def read_journal(path: Path, fp: str, what: str = "sweep",
+                 planned: set[int] | None = None) -> dict[int, dict]:
     """The rows of a journal by run index; a torn last line (a kill mid-write) is dropped and
     the file rewritten without it.
 
+    Args:
+        planned: the run indices of the plan (None: any); a row of another index is refused.
+
     Raises:
-        SweepError: a line that is not a row of this fingerprint (another sweep's journal).
+        SweepError: the journal cannot be read (a folder, not UTF-8), or a line is not a row
+            of this fingerprint (another sweep's journal) or not a whole row (edited by hand:
+            a key missing, a value of the wrong type, a run index outside the plan).
     """
     if not path.exists():
         return {}
-    text = path.read_text()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except IsADirectoryError:
+        raise SweepError(f"--resume: {path}: is a folder, not the journal") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"--resume: {path}: not UTF-8 text (byte {exc.start}); leave out "
+                         "--resume to start over") from None
+    except OSError as exc:
+        raise SweepError(f"--resume: {path}: cannot read: {exc.strerror}") from None
     lines = text.split("\n")
     rows: dict[int, dict] = {}
     good = []
@@ -61,21 +75,49 @@ def read_journal(path: Path, fp: str, what: str = "sweep") -> dict[int, dict]:
             continue
         try:
             row = json.loads(line)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             if number == len(lines):  # the torn last line
                 continue
             raise SweepError(f"--resume: {path}: line {number} is not JSON") from None
-        if not isinstance(row, dict) or not isinstance(row.get("run"), int):
-            raise SweepError(f"--resume: {path}: line {number} is not a sweep row")
+        if not isinstance(row, dict) or not _is_index(row.get("run")):
+            raise SweepError(f"--resume: {path}: line {number} is not a {what} row")
         if row.get("fingerprint") != fp:
             raise SweepError(f"--resume: {path} belongs to another {what} (fingerprint "
-                             f"{row.get('fingerprint')}, this {what} {fp}); use another --out, "
-                             "or leave out --resume to start over")
+                             f"{one_line(repr(row.get('fingerprint')), 40)}, this {what} {fp}); "
+                             "use another --out, or leave out --resume to start over")
+        why = _row_problem(row, planned)
+        if why is not None:
+            raise SweepError(f"--resume: {path}: line {number} is not a whole {what} row "
+                             f"({why}); leave out --resume to start over")
         rows.setdefault(row["run"], {k: v for k, v in row.items() if k != "fingerprint"})
         good.append(line)
     if len(good) != sum(1 for line in lines if line.strip()):
         write_text(path, "".join(f"{line}\n" for line in good))
     return rows
+
+
+def _is_index(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _row_problem(row: dict, planned: set[int] | None) -> str | None:
+    """What makes `row` other than a row `make_row` wrote for this plan, or None."""
+    from fjmj.sweep.executors import metric_columns
+
+    if planned is not None and row["run"] not in planned:
+        return f"run {one_line(repr(row['run']), 30)} is not one of the plan's runs"
+    for key, kind in (("status", str), ("message", str)):
+        if not isinstance(row.get(key), kind):
+            return f"{key!r} must be a string"
+    if not _is_index(row.get("steps")):
+        return "'steps' must be a whole number >= 0"
+    for col in metric_columns():
+        value = row.get(col, None)
+        if col not in row:
+            return f"no {col!r}"
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            return f"{col!r} must be a number or null"
+    return None
 
 
 class Stopped(KeyboardInterrupt):
@@ -115,7 +157,7 @@ def run_journaled(todo: list[RunJob], *, out: Path, fp: str, resume: bool,
     from tqdm import tqdm
 
     journal = out / JOURNAL
-    done = read_journal(journal, fp, what) if resume else {}
+    done = read_journal(journal, fp, what, {j.index for j in todo}) if resume else {}
     if not resume:
         journal.unlink(missing_ok=True)
     left = [j for j in todo if j.index not in done]
