@@ -384,3 +384,20 @@ def test_a_name_too_long_for_the_file_system_is_one_line(tmp_path, capsys, short
         err = _error(capsys, argv)
         assert err.startswith(f"{flag} {str(long)[:40]}")
         assert err.endswith(": a name of 300 bytes; the file system takes at most 255")
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["run"], "fjmj run: error: the following arguments are required: scenario "
+              "(fjmj run --help)"),
+    (["bench", "--jobs", "x"], "fjmj bench: error: argument --jobs: invalid int value: 'x' "
+                               "(fjmj bench --help)"),
+    (["nosuch"], "fjmj: error: argument verb: invalid choice: 'nosuch' (choose from "),
+    (["run", str(SCEN), "--engine", "fast"], "fjmj run: error: argument --engine: invalid "
+                                             "choice: 'fast' (choose from "),
+])
+def test_a_bad_command_line_is_one_line_and_exit_2(capsys, argv, message):
+    """argparse printed its usage (4 to 6 lines) before its error."""
+    with pytest.raises(SystemExit) as done:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert done.value.code == 2 and err.count("\n") == 1 and err.startswith(message), err

@@ -135,3 +135,66 @@ def test_a_read_only_file_system_is_one_line_and_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and err == (f"fjmj export-model: error: -o {out / 'm.xml'}: cannot "
                                      "write: Read-only file system\n"), err
+
+
+def _console(args: list[str], **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fjmj.cli", *args], stderr=subprocess.PIPE,
+                          text=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(ROOT / "src"),
+                               "MUJOCO_GL": "disable"}, **kw)
+
+
+def test_a_full_standard_output_is_one_line_and_exit_2(tmp_path):
+    """> /dev/full: the run finishes its files, its report cannot be printed (issue 22, item
+    12: exit 1 with a traceback)."""
+    out = tmp_path / "out"
+    with open("/dev/full", "w") as full:
+        proc = _console(["run", str(SCEN), "--out", str(out), "--quiet",
+                         "--set", "run.duration=0.2"], stdout=full)
+    assert proc.returncode == 2 and proc.stderr == (
+        "fjmj run: error: cannot write standard output: No space left on device\n")
+    assert (out / "summary.json").exists()
+
+
+def test_a_closed_standard_output_is_refused_before_anything_runs(tmp_path):
+    """>&-: refused in one line (a file opened later would have taken descriptor 1); a closed
+    standard input or error is given /dev/null and the command runs."""
+    out = tmp_path / "out"
+    proc = _console(["run", str(SCEN), "--out", str(out), "--quiet"],
+                    preexec_fn=lambda: os.close(1))
+    assert proc.returncode == 2 and proc.stderr == (
+        "fjmj: error: standard output is closed (>&-): fjmj reports what it wrote there; give "
+        "it a file, or /dev/null\n")
+    assert not out.exists()
+    for fd in (0, 2):
+        proc = _console(["validate", str(SCEN)], stdout=subprocess.PIPE,
+                        preexec_fn=lambda fd=fd: os.close(fd))
+        assert proc.returncode == 0 and proc.stdout.endswith(": ok (2 links, mujoco plant, "
+                                                             "controller paper, 20 s)\n")
+
+
+def test_record_episode_on_a_full_disk_is_one_line_and_leaves_no_episode(tmp_path):
+    """RecordEpisode raised a raw OSError and left a half-written episode folder, which
+    blocked any later recording into the folder (issue 22, item 14)."""
+    import numpy as np
+
+    import fjmj.envs as fe
+    from fjmj.envs.recording import RecordEpisode
+
+    with _tmpfs(tmp_path / "fs", 512) as fs:
+        _fill(fs, 16)
+        env = RecordEpisode(fe.FjmjEnv(SCEN, overrides=["run.duration=1.0"]), fs / "out")
+        env.reset(seed=0)
+        with pytest.raises(fe.EnvError) as err:
+            for _ in range(1000):
+                env.step(np.zeros(2))
+        assert re.fullmatch(r"RecordEpisode: episode 0: cannot write \S+/episode-000000/"
+                            r"run\.(mcap|rrd)(\.partial)?: No space left on device",
+                            str(err.value)), str(err.value)
+        assert not list((fs / "out").glob("episode-*")) and env.written == []
+        (fs / "fill").unlink()
+        again = RecordEpisode(fe.FjmjEnv(SCEN, overrides=["run.duration=0.05"]), fs / "out")
+        again.reset(seed=0)
+        for _ in range(50):
+            again.step(np.zeros(2))
+        assert [p.name for p in again.written] == ["episode-000000"]

@@ -469,12 +469,23 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, its errors on one line as every user error (argparse prints its usage
+    first): "fjmj VERB: error: MESSAGE (fjmj VERB --help)", exit 2. Its subparsers are this
+    class too (argparse makes them of the parent's class)."""
+
+    def error(self, message: str):
+        from fjmj.errors import one_line
+
+        self.exit(2, f"{self.prog}: error: {one_line(message, 240)} ({self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser for every verb."""
     from fjmj import mjcf
     from fjmj.params import MASS_DISTRIBUTIONS, ROTOR_PLACEMENTS, ZERO_ANGLES
 
-    parser = argparse.ArgumentParser(prog="fjmj", description=__doc__)
+    parser = _Parser(prog="fjmj", description=__doc__)
     sub = parser.add_subparsers(dest="verb", required=True)
 
     p = sub.add_parser("check", help="cross-check the analytic model against MuJoCo")
@@ -682,17 +693,22 @@ def entry() -> None:
     import atexit
     import threading
 
-    from fjmj import interrupts
+    from fjmj import interrupts, stdio
 
+    refused = stdio.guard()
+    if refused is not None:
+        print(f"fjmj: error: {refused}", file=sys.stderr)
+        stdio.flush()
+        os._exit(2)
     interrupts.console()
     code = main()
     others = [t for t in threading.enumerate()
               if t is not threading.current_thread() and not t.daemon]
     if others:
+        stdio.flush()
         sys.exit(code)
     atexit._run_exitfuncs()
-    sys.stdout.flush()
-    sys.stderr.flush()
+    stdio.flush()
     os._exit(code)
 
 

@@ -26,7 +26,7 @@ from multiprocessing import reduction
 from multiprocessing import util as mp_util
 from pathlib import Path
 
-from fjmj import forked
+from fjmj import forked, stdio
 
 _OPEN: list[FigureProcess] = []  # started and not closed (stopped at exit, forgotten in forks)
 
@@ -90,8 +90,7 @@ def _serve(conn) -> None:
         except Exception as exc:
             with contextlib.suppress(Exception):
                 conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-    sys.stdout.flush()
-    sys.stderr.flush()
+    stdio.flush()
     os._exit(0)  # no interpreter teardown (matplotlib's, numba's): nothing is left to write
 
 

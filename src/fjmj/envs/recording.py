@@ -92,7 +92,29 @@ class RecordEpisode(gymnasium.Wrapper):
 
 def write_episode(core: EnvCore, out: Path, *, outputs: tuple[str, ...], policy: str,
                   episode: int) -> None:
-    """Write `core`'s current episode into the folder `out` as ``fjmj run`` writes a run."""
+    """Write `core`'s current episode into the folder `out` as ``fjmj run`` writes a run.
+
+    Raises:
+        EnvError: a file could not be written (a full disk, a read-only folder): one line;
+            the episode's folder is removed, so that it neither passes for a recorded episode
+            nor blocks a later recording into `out_dir`.
+    """
+    import shutil
+
+    from fjmj.errors import storage_message
+
+    made = not out.exists()
+    try:
+        _write_episode(core, out, outputs=outputs, policy=policy, episode=episode)
+    except OSError as exc:
+        if made:
+            shutil.rmtree(out, ignore_errors=True)
+        why = storage_message(exc) or f"cannot write {out}: {exc.strerror or exc}"
+        raise EnvError(f"RecordEpisode: episode {episode}: {why}") from None
+
+
+def _write_episode(core: EnvCore, out: Path, *, outputs: tuple[str, ...], policy: str,
+                   episode: int) -> None:
     scen, result = core.episode_scenario, core.result()
     out.mkdir(parents=True, exist_ok=True)
     if "mcap" in outputs:

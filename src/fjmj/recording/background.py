@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjmj import forked
+from fjmj import forked, stdio
 from fjmj.errors import STORAGE_ERRNOS
 from fjmj.recording import columns
 
@@ -364,8 +364,7 @@ def _exit_now() -> None:
     """End the writer at once: its files are finished, and the interpreter's teardown (rerun's
     exit hooks, module cleanup; some 0.2-0.3 s) would only keep the run's process waiting in
     `_Writer.stop`."""
-    sys.stdout.flush()
-    sys.stderr.flush()
+    stdio.flush()
     os._exit(0)
 
 
