@@ -135,6 +135,20 @@ def test_a_read_only_file_system_is_one_line_and_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and err == (f"fjmj export-model: error: -o {out / 'm.xml'}: cannot "
                                      "write: Read-only file system\n"), err
+        run = tmp_path / "run"  # a recorded run elsewhere, its .rrd saved into the read-only fs
+        assert cli.main(["run", str(SCEN), "--out", str(run), "--quiet", "--set",
+                         "run.duration=0.1", "--set", "record.outputs=['rrd']"]) == 0
+        capsys.readouterr()
+        code = cli.main(["view", str(run), "--save", str(out / "copy.rrd")])
+        err = capsys.readouterr().err
+        assert code == 2 and err == (f"fjmj view: error: {out / 'copy.rrd'}: cannot write: "
+                                     "Read-only file system\n"), err
+        file = tmp_path / "a-file"
+        file.write_text("x")
+        code = cli.main(["bench", "--episodes", "1", "--quiet", "--out", str(file)])
+        err = capsys.readouterr().err
+        assert code == 2 and err == (f"fjmj bench: error: --out {file}: is a file; expected a "
+                                     "folder for the run's outputs\n"), err
 
 
 def _console(args: list[str], **kw) -> subprocess.CompletedProcess:

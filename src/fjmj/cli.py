@@ -644,8 +644,15 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fjmj`` console script; returns the exit code."""
     from fjmj import deps
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except (KeyboardInterrupt, Exception) as exc:  # a signal in the start-up (interrupts.early)
+        signum = _signalled(exc)
+        if signum is None:
+            raise
+        print(f"fjmj: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
+        return 128 + signum
     args.argv = list(sys.argv[1:] if argv is None else argv)  # as given, for the reports
     try:
         deps.check(extras=("ray",) if getattr(args, "executor", None) == "ray" else ())
@@ -657,9 +664,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fjmj {args.verb}: interrupted by {exc} before the loop started; nothing was "
               "written", file=sys.stderr)
         return 128 + exc.signum
-    except KeyboardInterrupt:
-        print(f"fjmj {args.verb}: interrupted", file=sys.stderr)
-        return 128 + signal.SIGINT
+    except KeyboardInterrupt as exc:  # interrupts.Signalled (the console script), or Ctrl-C
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"fjmj {args.verb}: interrupted by {signal.Signals(signum).name}",
+              file=sys.stderr)
+        return 128 + signum
     except OSError as exc:
         message = storage_message(exc)  # a full or read-only file system: the user's to fix
         if message is None:
@@ -672,9 +681,28 @@ def main(argv: list[str] | None = None) -> int:
         return _internal(args, exc)
 
 
+def _signalled(exc: BaseException) -> int | None:
+    """The signal behind `exc`: a KeyboardInterrupt's (`interrupts.Signalled` has its number;
+    Ctrl-C is SIGINT), or one that another exception came from (an import that a signal cut
+    short fails with ImportError); None for any other error."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, KeyboardInterrupt):
+            return int(getattr(exc, "signum", signal.SIGINT))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def _internal(args: argparse.Namespace, exc: Exception) -> int:
     """An internal error (a bug): its first line, exit 1; FJMJ_DEBUG=1 raises it (the
-    traceback, and the writer process's, which a WriterError's later lines hold)."""
+    traceback, and the writer process's, which a WriterError's later lines hold). An error
+    that a signal caused is that signal's exit instead (128 + its number)."""
+    signum = _signalled(exc)
+    if signum is not None:
+        print(f"fjmj {args.verb}: interrupted by {signal.Signals(signum).name}",
+              file=sys.stderr)
+        return 128 + signum
     first = str(exc).split("\n", 1)[0]
     print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {first}", file=sys.stderr)
     if os.environ.get("FJMJ_DEBUG"):
@@ -695,6 +723,7 @@ def entry() -> None:
 
     from fjmj import interrupts, stdio
 
+    interrupts.early()
     refused = stdio.guard()
     if refused is not None:
         print(f"fjmj: error: {refused}", file=sys.stderr)

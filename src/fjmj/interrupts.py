@@ -45,6 +45,34 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
 
 
+class Signalled(KeyboardInterrupt):
+    """SIGINT or SIGTERM in the console script outside a handler of a command's own (its
+    start-up, a command's set-up or finishing; `early`).
+
+    Attributes:
+        signum: the signal's number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_signalled(signum: int, frame) -> None:
+    raise Signalled(signum)
+
+
+def early() -> None:
+    """In the console script, first: SIGINT and SIGTERM raise `Signalled` where they come, so
+    that a signal in the start-up, a command's set-up or its finishing ends the command with
+    exit 128 + its number (`cli.main`), never with a traceback or a death by the signal. A
+    command's own handling (`handled`, a sweep's journal) takes over while it runs. A signal
+    that was ignored (a background job's SIGINT) stays ignored."""
+    for signum in SIGNALS:
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, _raise_signalled)
+
+
 class LoopStop(BaseException):
     """Raised inside a controller's call to end the run's loop there (a `BaseException`, so
     that a plug-in's ``except Exception`` lets it through; `controllers.guard` does too)."""

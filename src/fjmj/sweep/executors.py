@@ -272,9 +272,18 @@ def _pool_run(job: RunJob) -> dict:
     return run_one(job, hooks=True)
 
 
+#: A -W option for the processes multiprocessing starts: its resource tracker (a process of
+#: its own) warns of the semaphores of a pool that was stopped at once (Ctrl-C, SIGTERM) as it
+#: removes them, which is its job; two warnings of 2 lines each after the one-line report.
+_QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
+
+
 def _new_pool(workers: int) -> ProcessPoolExecutor:
     import multiprocessing as mp
+    import sys
 
+    if _QUIET_TRACKER not in sys.warnoptions:  # read when the tracker starts, with the pool
+        sys.warnoptions.append(_QUIET_TRACKER)
     return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                initializer=_init_worker, initargs=(os.getpid(),))
 

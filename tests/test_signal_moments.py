@@ -1,0 +1,116 @@
+"""SIGINT and SIGTERM at seeded random moments of `fjmj bench` and `fjmj sweep` (issue 22,
+acceptance): 10 moments per verb and signal, from the interpreter's start-up to the writing of
+the tables. Every time the exit code is 128 + the signal (or 0 when the command had finished
+first), no table counts an interrupted run, and no worker outlives the command by 5 s."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SUITE = ROOT / "scenarios" / "suite"
+MOMENTS = 10  # per verb and signal
+#: s after the start at which a signal may come (from when the console script's handlers are in
+#: place, some 0.1 s, to after the end): the start-up (imports, the scenarios, the
+#: pool's workers) takes about 1.5 s here and the runs about 2 s more.
+WINDOW = (0.15, 4.0)
+FINISHED = {"completed", "constraint_violated", "diverged"}
+SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM}
+
+
+@pytest.fixture(scope="module")
+def suite(tmp_path_factory):
+    """One suite scenario cut to 0.5 s, as a suite folder of its own."""
+    folder = tmp_path_factory.mktemp("suite")
+    text = (SUITE / "paper_down.toml").read_text()
+    text = text.replace("duration = 20.0", "duration = 0.5").replace("settle = 5.0",
+                                                                      "settle = 0.1")
+    (folder / "paper_down.toml").write_text(text)
+    return folder
+
+
+def _command(verb: str, suite: Path, out: Path) -> list[str]:
+    if verb == "bench":
+        args = ["bench", "--suite", str(suite), "--controllers", "paper,pd_gravity",
+                "--episodes", "6"]
+    else:
+        args = ["sweep", str(suite / "paper_down.toml"), "--sample",
+                "robot.stiffness=scale(0.9,1.1)", "--runs", "6", "--controllers",
+                "paper,pd_gravity"]
+    return [sys.executable, "-m", "fjmj.cli", *args, "--jobs", "2", "--quiet", "--out",
+            str(out)]
+
+
+def _session(pid: int) -> list[int]:
+    """Live processes of `pid`'s session (it leads its own: the workers it started)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[3]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _check(verb: str, out: Path, code: int, signum: int, err: str) -> None:
+    """What the folder holds after the command ended with `code`."""
+    journal = out / "results.jsonl"
+    rows = [json.loads(line) for line in journal.read_text().splitlines()] \
+        if journal.exists() else []
+    assert {r["status"] for r in rows} <= FINISHED, rows  # never a cut-short run
+    assert len({r["run"] for r in rows}) == len(rows)
+    planned = 12
+    if code == 0:
+        assert len(rows) == planned
+        table = out / ("leaderboard.md" if verb == "bench" else "sweep.md")
+        assert table.exists() and "**Partial**" not in table.read_text()
+        return
+    assert code == 128 + signum, (code, err)
+    assert err.count("\n") <= 1, err  # one line (or none, for a signal in the start-up)
+    if verb == "bench":  # nothing is ranked from an interrupted bench
+        assert not (out / "leaderboard.md").exists() or len(rows) == planned
+    elif (out / "sweep.md").exists() and len(rows) < planned:
+        assert "**Partial**" in (out / "sweep.md").read_text()
+
+
+@pytest.mark.parametrize("name", list(SIGNALS))
+@pytest.mark.parametrize("verb", ["bench", "sweep"])
+def test_a_signal_at_any_moment(suite, tmp_path, verb, name):
+    signum = SIGNALS[name]
+    rng = np.random.default_rng([22, ["bench", "sweep"].index(verb), signum])
+    delays = sorted(rng.uniform(*WINDOW, size=MOMENTS).tolist())
+    outcomes = []
+    for i, delay in enumerate(delays):
+        out = tmp_path / f"try{i}"
+        start = time.monotonic()
+        proc = subprocess.Popen(_command(verb, suite, out), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                env={**os.environ, "MUJOCO_GL": "disable",
+                                     "PYTHONPATH": str(ROOT / "src")})
+        time.sleep(max(0.0, start + delay - time.monotonic()))
+        sent = proc.poll() is None
+        if sent:
+            proc.send_signal(signum)
+        signalled = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        if sent:
+            assert time.monotonic() - signalled < 5.0, f"try {i} at {delay:.2f} s"
+        _check(verb, out, proc.returncode, signum, err)
+        deadline = time.monotonic() + 5
+        while _session(proc.pid):
+            assert time.monotonic() < deadline, f"try {i}: left running {_session(proc.pid)}"
+            time.sleep(0.1)
+        outcomes.append(proc.returncode)
+    # The window reaches both the interrupted and (its end) the finished commands' moments.
+    assert outcomes.count(128 + signum) >= MOMENTS // 2, outcomes
