@@ -417,3 +417,54 @@ def test_an_unreadable_journal_is_refused_on_resume(tmp_path):
     code, err = sweep([*SWEEP, "--out", str(folder), "--resume"])
     assert code == 2 and err.startswith(f"--out {folder}: holds 'results.jsonl', which fjmj "
                                         "sweep does not write"), err  # the folder's check
+
+
+def _holding(pattern: str) -> list[int]:
+    """Processes with a file open under a folder matching the glob `pattern`."""
+    import glob
+    import os
+
+    folders = [f.rstrip("/") + "/" for f in glob.glob(pattern)]
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            links = [os.readlink(f"/proc/{entry}/fd/{fd}")
+                     for fd in os.listdir(f"/proc/{entry}/fd")]
+        except OSError:
+            continue
+        if any(link.startswith(f) for link in links for f in folders):
+            out.append(int(entry))
+    return out
+
+
+def test_a_killed_ray_sweep_leaves_no_ray_process(tmp_path):
+    """SIGKILL of a sweep on a local Ray cluster: Ray's agents lived on for minutes (issue 22,
+    item 11); the reaper the sweep forked kills what holds the cluster's session folder open
+    within 5 s."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "fjmj.cli", "sweep", SCENARIO, "--sample",
+                             "robot.stiffness=scale(0.9,1.1)", "--runs", "40", "--executor",
+                             "ray", "--jobs", "2", "--quiet", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "MUJOCO_GL": "disable",
+                                 "PYTHONPATH": str(ROOT / "src")})
+    journal = out / "results.jsonl"
+    deadline = time.monotonic() + 120
+    while not (journal.exists() and journal.read_text().count("\n") >= 1):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    pattern = f"/tmp/ray/session_*_{proc.pid}"
+    assert len(_holding(pattern)) >= 3  # the driver, the raylet, the GCS, the agents, ...
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 5
+    while _holding(pattern):
+        assert time.monotonic() < deadline, f"left running: {_holding(pattern)}"
+        time.sleep(0.2)

@@ -427,6 +427,67 @@ def _speaks_grpc(conn: socket.socket) -> bool:
     return head[3] == 0x04 and head[4] & 0x01 == 0  # a SETTINGS frame, not its ACK
 
 
+def _session_dir(ray) -> str | None:
+    """The session folder of the local Ray cluster this process started (None if unknown)."""
+    node = getattr(getattr(ray, "_private", None), "worker", None)
+    node = getattr(node, "_global_node", None)
+    try:
+        return str(node.get_session_dir_path()) if node is not None else None
+    except Exception:  # a Ray without it: no reaper
+        return None
+
+
+def _reap_when_gone(session_dir: str | None) -> int | None:
+    """Fork a process that outlives this one and, once this one is gone (its pipe closes: at
+    the end of `run_ray`, or when this process dies, even by SIGKILL), kills every process
+    that holds a file of `session_dir` open: what is left of the local Ray cluster. Ray's
+    agents otherwise outlive a killed sweep by minutes, and cannot be told to die with it
+    (the raylet starts them). Returns the pipe's write end (None: no session folder)."""
+    if not session_dir:
+        return None
+    read, write = os.pipe()
+    parent = os.getpid()
+    pid = os.fork()
+    if pid:
+        os.close(read)
+        return write
+    try:  # the reaper: only os calls, no lock another thread could hold
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        os.closerange(3, read)
+        os.closerange(read + 1, 1 << 16)
+        while os.read(read, 1):
+            pass
+        _kill_holders(session_dir, spare=parent)  # the sweep itself, if it ended normally
+    finally:
+        os._exit(0)
+
+
+def _kill_holders(folder: str, *, spare: int) -> None:
+    """SIGKILL every process but this one and `spare` with a file under `folder` open (from
+    /proc)."""
+    prefix = folder.rstrip("/") + "/"
+    mine = {os.getpid(), spare}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) in mine:
+            continue
+        try:
+            fds = os.listdir(f"/proc/{entry}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                target = os.readlink(f"/proc/{entry}/fd/{fd}")
+            except OSError:
+                continue
+            if target.startswith(prefix):
+                try:
+                    os.kill(int(entry), signal.SIGKILL)
+                except OSError:
+                    pass
+                break
+
+
 class _Without(logging.Filter):
     """Drops the log records whose message contains `text`."""
 
@@ -505,6 +566,7 @@ def run_ray(jobs: list[RunJob], *, workers: int, address: str | None,
             ray.init(address=address, **quiet)
         else:
             ray.init(num_cpus=workers, include_dashboard=False, **quiet)
+    reaper = _reap_when_gone(_session_dir(ray)) if own and address is None else None
     task = ray.remote(max_retries=RETRIES)(_ray_run)
     window = max(2, 2 * int(ray.cluster_resources().get("CPU", workers)))
     todo = deque(jobs)
@@ -533,3 +595,5 @@ def run_ray(jobs: list[RunJob], *, workers: int, address: str | None,
         if own:
             ray.shutdown()
             _joined = None
+        if reaper is not None:
+            os.close(reaper)  # the reaper kills what is left of the local cluster, and ends
