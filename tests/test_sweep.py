@@ -190,6 +190,10 @@ def test_a_killed_worker_is_retried_and_a_run_that_always_kills_it_fails(referen
     (["--sample", "reference.amplitude=uniform(-1e308,1e308)"],
      "--sample 'reference.amplitude=uniform(-1e308,1e308)': uniform(lo,hi) needs hi - lo to "
      "be a finite number (at most 1.79769e+308), got 'uniform(-1e308,1e308)'"),
+    # the centre checked before any run is 1.35e308 (it was a + b = inf: "expected finite")
+    (["--sample", "robot.stiffness=uniform(1e308,1.7e308)"],
+     "robot.stiffness, robot.rotor_inertia: expected a spring mode ω² ≈ K/J within float64's "
+     "range, got K/J up to 1.35e+308 1/s²"),
     (["--sample", "controller.nosuch=scale(0.9,1.1)"],
      "--sample 'controller.nosuch=scale(0.9,1.1)': controller.nosuch has no value in "),
     (["--grid", "controller.H=2,0.5"], "controller.H: expected a number > 1, got 0.5"),
@@ -468,3 +472,32 @@ def test_a_killed_ray_sweep_leaves_no_ray_process(tmp_path):
     while _holding(pattern):
         assert time.monotonic() < deadline, f"left running: {_holding(pattern)}"
         time.sleep(0.2)
+
+
+@pytest.mark.parametrize("how", ["refused", "silent"])
+def test_a_ray_cluster_that_will_not_join_is_refused_before_out(tmp_path, monkeypatch, how):
+    """Past the gRPC probe, ray.init itself: an authentication failure or a version mismatch
+    raised out of it and exited 1 after --out was cleared (issue 22, item 9); one that never
+    returns held the sweep for minutes. Both are one line, exit 2, before --out (ray.init
+    stood in for here: a real cluster that refuses needs a second machine)."""
+    import ray
+
+    from fjmj.sweep import executors
+
+    def init(**kwargs):
+        if how == "refused":
+            raise ConnectionError("Authentication failed: bad token\nmore detail")
+        time.sleep(30)
+
+    monkeypatch.setattr(executors, "check_address", lambda address: None)
+    monkeypatch.setattr(executors, "RAY_JOIN_TIMEOUT", 0.5)
+    monkeypatch.setattr(ray, "init", init)
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    out = tmp_path / "out"
+    code, err = sweep([SCENARIO, *SHORT, "--grid", "controller.H=2,3", "--executor", "ray",
+                       "--address", "10.0.0.1:6379", "--quiet", "--out", str(out)])
+    expected = ("--address 10.0.0.1:6379: Ray could not join it (ConnectionError: "
+                "Authentication failed: bad token)") if how == "refused" else \
+        "--address 10.0.0.1:6379: no Ray cluster answered within 0.5 s"
+    assert code == 2 and err == expected, err
+    assert not out.exists()

@@ -78,7 +78,7 @@ def validate(spec: SweepSpec, jobs: list, n_entries: int) -> None:
     swept = {g.key: g.texts[0] for g in spec.grids}
     for s in spec.samples:
         value, d = base_value(spec, data, s.key), s.dist
-        mid = d.a if d.kind == "normal" else 0.5 * (d.a + d.b)
+        mid = d.a if d.kind == "normal" else 0.5 * d.a + 0.5 * d.b  # a + b may overflow
         if d.kind == "scale":
             centre = (np.asarray(value, dtype=np.float64) * mid).tolist()
         elif isinstance(value, list):
