@@ -16,3 +16,19 @@ settings.register_profile("fjmj", max_examples=25, deadline=None)
 settings.load_profile("fjmj")
 
 EPS = 2.220446049250313e-16
+
+
+def session_processes(pid: int) -> list[int]:
+    """Live processes of the session `pid` leads (started with start_new_session: the workers
+    it started), from /proc."""
+    from pathlib import Path
+
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[3]) == pid and fields[0] != "Z":  # field 6 of stat: the session id
+            out.append(int(stat.parent.name))
+    return out

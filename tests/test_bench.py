@@ -17,6 +17,8 @@ from fjmj import bench, cli, metrics
 from fjmj.entries import Entry
 from fjmj.runner import Status
 
+from .conftest import session_processes
+
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT / "scenarios" / "suite"
 VOLATILE = ("wall_time", "real_time_factor")
@@ -273,22 +275,9 @@ def test_a_signal_stops_bench_and_sweep_at_once_ranking_nothing(tmp_path, verb, 
     else:  # a sweep's tables say they are partial
         assert "**Partial**" in (out / "sweep.md").read_text()
     deadline = time.monotonic() + 5
-    while _children_of(proc.pid):
+    while session_processes(proc.pid):
         assert time.monotonic() < deadline, "a worker outlived its bench or sweep"
         time.sleep(0.1)
-
-
-def _children_of(pid: int) -> list[int]:
-    """Live processes whose session is `pid`'s (the workers it started), from /proc."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[3]) == pid and fields[0] != "Z":  # field 6 of stat: the session id
-            out.append(int(stat.parent.name))
-    return out
 
 
 @pytest.mark.parametrize("verb", ["bench", "sweep"])
@@ -308,10 +297,10 @@ def test_workers_die_with_a_killed_bench_or_sweep(tmp_path, verb):
     while not (journal.exists() and journal.read_text().count("\n") >= 2):
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.05)
-    assert len(_children_of(proc.pid)) >= 3  # fjmj, two workers (and the resource tracker)
+    assert len(session_processes(proc.pid)) >= 3  # fjmj, two workers (and the tracker)
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 5
-    while _children_of(proc.pid):
-        assert time.monotonic() < deadline, f"left running: {_children_of(proc.pid)}"
+    while session_processes(proc.pid):
+        assert time.monotonic() < deadline, f"left running: {session_processes(proc.pid)}"
         time.sleep(0.1)

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from .conftest import session_processes
+
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT / "scenarios" / "suite"
 MOMENTS = 10  # per verb and signal
@@ -48,19 +50,6 @@ def _command(verb: str, suite: Path, out: Path) -> list[str]:
                 "paper,pd_gravity"]
     return [sys.executable, "-m", "fjmj.cli", *args, "--jobs", "2", "--quiet", "--out",
             str(out)]
-
-
-def _session(pid: int) -> list[int]:
-    """Live processes of `pid`'s session (it leads its own: the workers it started)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[3]) == pid and fields[0] != "Z":
-            out.append(int(stat.parent.name))
-    return out
 
 
 def _check(verb: str, out: Path, code: int, signum: int, err: str) -> None:
@@ -108,8 +97,9 @@ def test_a_signal_at_any_moment(suite, tmp_path, verb, name):
             assert time.monotonic() - signalled < 5.0, f"try {i} at {delay:.2f} s"
         _check(verb, out, proc.returncode, signum, err)
         deadline = time.monotonic() + 5
-        while _session(proc.pid):
-            assert time.monotonic() < deadline, f"try {i}: left running {_session(proc.pid)}"
+        while session_processes(proc.pid):
+            assert time.monotonic() < deadline, \
+                f"try {i}: left running {session_processes(proc.pid)}"
             time.sleep(0.1)
         outcomes.append(proc.returncode)
     # The window reaches both the interrupted and (its end) the finished commands' moments.

@@ -96,7 +96,7 @@ def test_a_failing_viewer_gets_the_right_advice(tmp_path, monkeypatch, capsys, w
     false = shutil.which("false")
     monkeypatch.setattr(viewer, "rerun_executable", lambda: false)
     rrd = tmp_path / "x.rrd"
-    rrd.write_bytes(b"")
+    rrd.write_bytes(b"RRF2\0\0\0\0")  # an .rrd's first bytes (view checks them)
     port, grpc = _free_port(), _free_port()
     args = ["view", str(rrd), "--grpc-port", str(grpc)] + (["--web", "--port", str(port)]
                                                            if web else [])
@@ -115,14 +115,14 @@ def test_a_failing_viewer_gets_the_right_advice(tmp_path, monkeypatch, capsys, w
 
 def test_save_onto_a_folder_or_under_a_file_is_a_one_line_error(tmp_path, capsys):
     rrd = tmp_path / "x.rrd"
-    rrd.write_bytes(b"rrd bytes")
+    rrd.write_bytes(b"RRF2 rrd bytes")
     assert cli.main(["view", str(rrd), "--save", str(tmp_path)]) == 2
     assert cli.main(["view", str(rrd), "--save", str(rrd / "y.rrd")]) == 2
     assert capsys.readouterr().err.splitlines() == [
         f"fjmj view: error: {tmp_path}: is a folder; give the .rrd file to write, e.g. {rrd}",
         f"fjmj view: error: {rrd / 'y.rrd'}: {rrd} is not a folder"]
     assert cli.main(["view", str(rrd), "--save", str(tmp_path / "new" / "y.rrd")]) == 0
-    assert (tmp_path / "new" / "y.rrd").read_bytes() == b"rrd bytes"
+    assert (tmp_path / "new" / "y.rrd").read_bytes() == b"RRF2 rrd bytes"
     assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["y.rrd"]
 
 
@@ -223,7 +223,7 @@ def test_a_signal_to_view_web_stops_both_servers(tiny_rrd, sig):
         time.sleep(0.1)
     lines = [ln for ln in err.splitlines() if ln.startswith("fjmj view")]
     stop = {signal.SIGTERM: ["fjmj view: stopped by SIGTERM; the Rerun viewer is closed"],
-            signal.SIGINT: ["fjmj view: interrupted"], signal.SIGKILL: []}[sig]
+            signal.SIGINT: ["fjmj view: interrupted by SIGINT"], signal.SIGKILL: []}[sig]
     assert lines == [f"fjmj view: warning: port {web_default} is in use; serving on {port} "
                      "(--port sets it)",
                      f"fjmj view: warning: port {grpc_default} is in use; serving on {grpc} "

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM before the loop started (the run is dropped).
+class _Named:
+    """An exception for one signal: its text the signal's name.
 
     Attributes:
         signum: the signal's number.
@@ -45,17 +45,13 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
 
 
-class Signalled(KeyboardInterrupt):
+class Interrupted(_Named, KeyboardInterrupt):
+    """SIGINT or SIGTERM before the loop started (the run is dropped)."""
+
+
+class Signalled(_Named, KeyboardInterrupt):
     """SIGINT or SIGTERM in the console script outside a handler of a command's own (its
-    start-up, a command's set-up or finishing; `early`).
-
-    Attributes:
-        signum: the signal's number.
-    """
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
+    start-up, a command's set-up or finishing; `early`)."""
 
 
 def _raise_signalled(signum: int, frame) -> None:
@@ -78,16 +74,8 @@ class LoopStop(BaseException):
     that a plug-in's ``except Exception`` lets it through; `controllers.guard` does too)."""
 
 
-class Stuck(LoopStop):
-    """A second SIGINT or SIGTERM while a plug-in's method had not returned since the first.
-
-    Attributes:
-        signum: the signal's number.
-    """
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
+class Stuck(_Named, LoopStop):
+    """A second SIGINT or SIGTERM while a plug-in's method had not returned since the first."""
 
 
 class Overrun(LoopStop):
