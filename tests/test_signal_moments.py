@@ -67,6 +67,8 @@ def _check(verb: str, out: Path, code: int, signum: int, err: str) -> None:
         return
     assert code == 128 + signum, (code, err)
     assert err.count("\n") <= 1, err  # one line (or none, for a signal in the start-up)
+    if err.startswith(f"fjmj {verb}"):  # past the start-up: it says how to go on
+        assert "--resume" in err, err
     if verb == "bench":  # nothing is ranked from an interrupted bench
         assert not (out / "leaderboard.md").exists() or len(rows) == planned
     elif (out / "sweep.md").exists() and len(rows) < planned:

@@ -501,3 +501,30 @@ def test_a_ray_cluster_that_will_not_join_is_refused_before_out(tmp_path, monkey
         "--address 10.0.0.1:6379: no Ray cluster answered within 0.5 s"
     assert code == 2 and err == expected, err
     assert not out.exists()
+
+
+def test_a_signal_while_the_tables_are_written_says_how_to_write_them(tmp_path, capsys,
+                                                                       monkeypatch):
+    """SIGTERM after the last run, while sweep.md and the plots are written (issue 22, item
+    3): exit 143, one line saying that --resume writes them; the journal holds every run."""
+    import signal
+
+    from fjmj import cli, interrupts
+    from fjmj.sweep import stats as sweep_stats
+
+    def cut(*args, **kwargs):
+        raise interrupts.Signalled(signal.SIGTERM)
+
+    monkeypatch.setattr(sweep_stats, "write_outputs", cut)
+    out = tmp_path / "out"
+    code = cli.main(["sweep", SCENARIO, *SHORT, "--grid", "controller.H=2,3", "--quiet",
+                     "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 143 and err == ("fjmj sweep: interrupted by SIGTERM; the same command with "
+                                   "--resume goes on from its journal and writes its "
+                                   "tables\n"), err
+    assert len(_journal(out)) == 2
+    monkeypatch.undo()
+    assert cli.main(["sweep", SCENARIO, *SHORT, "--grid", "controller.H=2,3", "--quiet",
+                     "--out", str(out), "--resume"]) == 0
+    assert (out / "sweep.md").exists()

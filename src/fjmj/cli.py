@@ -665,10 +665,7 @@ def main(argv: list[str] | None = None) -> int:
               "written", file=sys.stderr)
         return 128 + exc.signum
     except KeyboardInterrupt as exc:  # interrupts.Signalled (the console script), or Ctrl-C
-        signum = getattr(exc, "signum", signal.SIGINT)
-        print(f"fjmj {args.verb}: interrupted by {signal.Signals(signum).name}",
-              file=sys.stderr)
-        return 128 + signum
+        return _interrupted(args, int(getattr(exc, "signum", signal.SIGINT)))
     except OSError as exc:
         message = storage_message(exc)  # a full or read-only file system: the user's to fix
         if message is None:
@@ -679,6 +676,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except Exception as exc:
         return _internal(args, exc)
+
+
+def _interrupted(args: argparse.Namespace, signum: int) -> int:
+    """A command that a signal ended outside its own handling (its set-up, or the writing of
+    its tables): one line, exit 128 + the signal's number. A sweep or bench says how to go
+    on: its journal keeps every finished run, and --resume writes the tables from it."""
+    how = ("; the same command with --resume goes on from its journal and writes its tables"
+           if args.verb in ("sweep", "bench") else "")
+    print(f"fjmj {args.verb}: interrupted by {signal.Signals(signum).name}{how}",
+          file=sys.stderr)
+    return 128 + signum
 
 
 def _signalled(exc: BaseException) -> int | None:
@@ -700,9 +708,7 @@ def _internal(args: argparse.Namespace, exc: Exception) -> int:
     that a signal caused is that signal's exit instead (128 + its number)."""
     signum = _signalled(exc)
     if signum is not None:
-        print(f"fjmj {args.verb}: interrupted by {signal.Signals(signum).name}",
-              file=sys.stderr)
-        return 128 + signum
+        return _interrupted(args, signum)
     first = str(exc).split("\n", 1)[0]
     print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {first}", file=sys.stderr)
     if os.environ.get("FJMJ_DEBUG"):
