@@ -32,3 +32,12 @@ def session_processes(pid: int) -> list[int]:
         if int(fields[3]) == pid and fields[0] != "Z":  # field 6 of stat: the session id
             out.append(int(stat.parent.name))
     return out
+
+
+def default_sigint() -> None:
+    """A subprocess's preexec_fn: SIGINT at its default in the child, as a terminal gives it
+    (a test runner started in the background ignores SIGINT, a child inherits that, and fjmj
+    keeps an ignored signal ignored)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

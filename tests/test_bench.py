@@ -17,7 +17,7 @@ from fjmj import bench, cli, metrics
 from fjmj.entries import Entry
 from fjmj.runner import Status
 
-from .conftest import session_processes
+from .conftest import default_sigint, session_processes
 
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT / "scenarios" / "suite"
@@ -255,6 +255,7 @@ def test_a_signal_stops_bench_and_sweep_at_once_ranking_nothing(tmp_path, verb, 
     proc = subprocess.Popen([sys.executable, "-m", "fjmj.cli", *args, "--jobs", "2", "--quiet",
                              "--out", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=default_sigint,
                             env={**os.environ, "MUJOCO_GL": "disable"})
     journal = out / "results.jsonl"
     deadline = time.monotonic() + 120
@@ -291,6 +292,7 @@ def test_workers_die_with_a_killed_bench_or_sweep(tmp_path, verb):
     proc = subprocess.Popen([sys.executable, "-m", "fjmj.cli", *args, "--jobs", "2", "--quiet",
                              "--out", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True,
+                            preexec_fn=default_sigint,
                             env={**os.environ, "MUJOCO_GL": "disable"})
     journal = out / "results.jsonl"
     deadline = time.monotonic() + 120

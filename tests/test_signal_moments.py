@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import session_processes
+from .conftest import default_sigint, session_processes
 
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT / "scenarios" / "suite"
@@ -87,6 +87,7 @@ def test_a_signal_at_any_moment(suite, tmp_path, verb, name):
         start = time.monotonic()
         proc = subprocess.Popen(_command(verb, suite, out), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                preexec_fn=default_sigint,
                                 env={**os.environ, "MUJOCO_GL": "disable",
                                      "PYTHONPATH": str(ROOT / "src")})
         time.sleep(max(0.0, start + delay - time.monotonic()))
