@@ -351,3 +351,15 @@ def test_validate_builds_the_controller(plug, capsys, controller, message):
     assert code == 2 and err.startswith(f"fjmj validate: error: {message}") \
         and err.count("\n") == 1, err
     assert cli.main(["validate", str(SCEN), "--controller", "evilplug:call_raise"]) == 0
+
+
+@pytest.mark.parametrize(("value", "message"), [
+    ("0", "expected a number > 0, got 0"),
+    ("1e10", "expected a number <= 3600, got 1e+10"),  # the interval timer takes no more
+    ("'x'", "expected a number, got str 'x'"),
+])
+def test_a_bad_controller_budget_is_one_line(capsys, value, message):
+    code = cli.main(["validate", str(SCEN), "--set", f"run.controller_budget={value}"])
+    err = capsys.readouterr().err
+    assert code == 2 and err == (f"fjmj validate: error: {SCEN}: run.controller_budget: "
+                                 f"{message}\n"), err

@@ -543,7 +543,7 @@ def parse_scenario(data: dict, *, file: str = "<scenario>", text: str = "",
         seed=rt.integer("seed", 0, low=0),
         x0=None,
         measurement_delay=rt.integer("measurement_delay", 0, low=0),
-        controller_budget=(rt.number("controller_budget", low=0.0, low_open=True)
+        controller_budget=(rt.number("controller_budget", low=0.0, low_open=True, high=3600.0)
                            if rt.raw("controller_budget") is not None else None),
     )
     x0 = rt.numbers("x0", length=4 * n)
