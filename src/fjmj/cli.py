@@ -651,8 +651,7 @@ def main(argv: list[str] | None = None) -> int:
         signum = _signalled(exc)
         if signum is None:
             raise
-        print(f"fjmj: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
-        return 128 + signum
+        return _interrupted(None, signum)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # as given, for the reports
     try:
         deps.check(extras=("ray",) if getattr(args, "executor", None) == "ray" else ())
@@ -665,7 +664,7 @@ def main(argv: list[str] | None = None) -> int:
               "written", file=sys.stderr)
         return 128 + exc.signum
     except KeyboardInterrupt as exc:  # interrupts.Signalled (the console script), or Ctrl-C
-        return _interrupted(args, int(getattr(exc, "signum", signal.SIGINT)))
+        return _interrupted(args.verb, int(getattr(exc, "signum", signal.SIGINT)))
     except OSError as exc:
         message = storage_message(exc)  # a full or read-only file system: the user's to fix
         if message is None:
@@ -678,14 +677,15 @@ def main(argv: list[str] | None = None) -> int:
         return _internal(args, exc)
 
 
-def _interrupted(args: argparse.Namespace, signum: int) -> int:
-    """A command that a signal ended outside its own handling (its set-up, or the writing of
-    its tables): one line, exit 128 + the signal's number. A sweep or bench says how to go
-    on: its journal keeps every finished run, and --resume writes the tables from it."""
+def _interrupted(verb: str | None, signum: int) -> int:
+    """A command that a signal ended outside its own handling (the start-up, before `verb` is
+    known: None; its set-up, or the writing of its tables): one line, exit 128 + the signal's
+    number. A sweep or bench says how to go on: its journal keeps every finished run, and
+    --resume writes the tables from it."""
     how = ("; the same command with --resume goes on from its journal and writes its tables"
-           if args.verb in ("sweep", "bench") else "")
-    print(f"fjmj {args.verb}: interrupted by {signal.Signals(signum).name}{how}",
-          file=sys.stderr)
+           if verb in ("sweep", "bench") else "")
+    who = f"fjmj {verb}" if verb else "fjmj"
+    print(f"{who}: interrupted by {signal.Signals(signum).name}{how}", file=sys.stderr)
     return 128 + signum
 
 
@@ -708,7 +708,7 @@ def _internal(args: argparse.Namespace, exc: Exception) -> int:
     that a signal caused is that signal's exit instead (128 + its number)."""
     signum = _signalled(exc)
     if signum is not None:
-        return _interrupted(args, signum)
+        return _interrupted(args.verb, signum)
     first = str(exc).split("\n", 1)[0]
     print(f"fjmj {args.verb}: internal error: {type(exc).__name__}: {first}", file=sys.stderr)
     if os.environ.get("FJMJ_DEBUG"):

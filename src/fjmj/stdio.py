@@ -14,6 +14,8 @@ import contextlib
 import os
 import sys
 
+from fjmj.errors import with_filename
+
 #: How a failing standard output is named in the one-line error.
 STDOUT = "standard output"
 
@@ -29,22 +31,16 @@ class _Named:
         try:
             return self._stream.write(text)
         except OSError as exc:
-            raise _named(exc, self._name) from None
+            raise with_filename(exc, self._name) from None
 
     def flush(self) -> None:
         try:
             self._stream.flush()
         except OSError as exc:
-            raise _named(exc, self._name) from None
+            raise with_filename(exc, self._name) from None
 
     def __getattr__(self, attr: str):
         return getattr(self._stream, attr)
-
-
-def _named(exc: OSError, name: str) -> OSError:
-    from fjmj.errors import with_filename
-
-    return with_filename(exc, name)
 
 
 def _closed(fd: int) -> bool:

@@ -8,7 +8,6 @@ gets SIGTERM when fjmj dies by SIGKILL, which fjmj itself cannot handle.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import importlib.util
 import json
@@ -135,14 +134,13 @@ def save_rrd(rrd: Path, target: str | Path) -> Path:
         above = above.parent
     if not above.is_dir():
         raise UserError(f"{target}: {above} is not a folder")
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    from fjmj.summary import atomic
+
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(rrd, tmp)
-        os.replace(tmp, target)
+        with atomic(target) as tmp:
+            shutil.copyfile(rrd, tmp)
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
         raise UserError(f"{target}: cannot write: {exc.strerror}") from None
     return target
 

@@ -67,9 +67,12 @@ def read_journal(path: Path, fp: str, what: str = "sweep",
                          "--resume to start over") from None
     except OSError as exc:
         raise SweepError(f"--resume: {path}: cannot read: {exc.strerror}") from None
+    from fjmj.sweep.executors import metric_columns
+
     lines = text.split("\n")
     rows: dict[int, dict] = {}
     good = []
+    metrics = metric_columns()  # what every row holds, computed once for the whole journal
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
@@ -85,7 +88,7 @@ def read_journal(path: Path, fp: str, what: str = "sweep",
             raise SweepError(f"--resume: {path} belongs to another {what} (fingerprint "
                              f"{one_line(repr(row.get('fingerprint')), 40)}, this {what} {fp}); "
                              "use another --out, or leave out --resume to start over")
-        why = _row_problem(row, planned)
+        why = _row_problem(row, planned, metrics)
         if why is not None:
             raise SweepError(f"--resume: {path}: line {number} is not a whole {what} row "
                              f"({why}); leave out --resume to start over")
@@ -100,10 +103,9 @@ def _is_index(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
-def _row_problem(row: dict, planned: set[int] | None) -> str | None:
-    """What makes `row` other than a row `make_row` wrote for this plan, or None."""
-    from fjmj.sweep.executors import metric_columns
-
+def _row_problem(row: dict, planned: set[int] | None, metrics: list[str]) -> str | None:
+    """What makes `row` other than a row `make_row` wrote for this plan (its metric columns
+    `metrics`), or None."""
     if planned is not None and row["run"] not in planned:
         return f"run {one_line(repr(row['run']), 30)} is not one of the plan's runs"
     for key, kind in (("status", str), ("message", str)):
@@ -111,7 +113,7 @@ def _row_problem(row: dict, planned: set[int] | None) -> str | None:
             return f"{key!r} must be a string"
     if not _is_index(row.get("steps")):
         return "'steps' must be a whole number >= 0"
-    for col in metric_columns():
+    for col in metrics:
         value = row.get(col, None)
         if col not in row:
             return f"no {col!r}"
