@@ -107,3 +107,41 @@ def test_a_signal_at_any_moment(suite, tmp_path, verb, name):
         outcomes.append(proc.returncode)
     # The window reaches both the interrupted and (its end) the finished commands' moments.
     assert outcomes.count(128 + signum) >= MOMENTS // 2, outcomes
+
+
+#: Runs fjmj's console script with a signal sent to itself right after each spawn worker has
+#: started and before this process has written the worker its preparation data: the moment
+#: a seeded try of `test_a_signal_at_any_moment` once hit in CI (the worker read nothing,
+#: printed a traceback and outlived the command).
+_AFTER_SPAWN = """
+import os, signal, sys
+import multiprocessing.util as util
+spawn = util.spawnv_passfds
+def started(path, args, fds):
+    pid = spawn(path, args, fds)
+    if any(b"spawn_main" in os.fsencode(a) for a in args):
+        os.kill(os.getpid(), signal.SIGINT)
+    return pid
+util.spawnv_passfds = started
+sys.argv[0] = "fjmj"
+from fjmj.cli import entry
+entry()
+"""
+
+
+@pytest.mark.parametrize("verb", ["bench", "sweep"])
+def test_a_signal_as_a_worker_starts(suite, tmp_path, verb):
+    out = tmp_path / "out"
+    command = _command(verb, suite, out)
+    command[1:3] = ["-c", _AFTER_SPAWN]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True, preexec_fn=default_sigint,
+                            env={**os.environ, "MUJOCO_GL": "disable",
+                                 "PYTHONPATH": str(ROOT / "src")})
+    _, err = proc.communicate(timeout=60)
+    _check(verb, out, proc.returncode, signal.SIGINT, err)
+    assert proc.returncode == 128 + signal.SIGINT and err.startswith(f"fjmj {verb}:"), err
+    deadline = time.monotonic() + 5
+    while session_processes(proc.pid):
+        assert time.monotonic() < deadline, f"left running {session_processes(proc.pid)}"
+        time.sleep(0.1)

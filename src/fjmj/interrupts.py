@@ -196,6 +196,31 @@ def defer() -> Stop | None:
     return _active
 
 
+@contextmanager
+def held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait for the end of the block, then act as their handlers say (the
+    first one that came; a handler that raises raises at the block's end). For a step that a
+    signal must not cut in two: starting a spawn worker, whose preparation data this process
+    writes to it after it started (cut there, the worker reads nothing, prints a traceback and
+    outlives the command). Outside the main thread (where Python cannot set handlers) nothing
+    changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    previous = {}
+    for signum in SIGNALS:
+        if signal.getsignal(signum) not in (signal.SIG_IGN, None):
+            previous[signum] = signal.signal(signum, lambda signum, frame: came.append(signum))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if came:
+            signal.raise_signal(came[0])
+
+
 def die_with_parent(parent: int, sig: int = signal.SIGTERM) -> None:
     """In a child process (Linux): have the kernel send it `sig` when its parent dies, even
     by SIGKILL, which no handler sees; exit at once if `parent` (the pid it was started by)

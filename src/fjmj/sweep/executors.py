@@ -24,6 +24,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 from fjmj.errors import UserError
+from fjmj.interrupts import held
 from fjmj.metrics import MARGIN_NAMES
 from fjmj.sweep.spec import RunJob, SweepError, value_columns
 
@@ -343,7 +344,8 @@ def run_local(jobs: list[RunJob], *, workers: int, on_row: Callable[[dict], None
                 if alone and inflight:
                     break
                 job = todo.popleft()
-                inflight[executor.submit(_pool_run, job)] = job
+                with held():  # a submit may start a worker: never cut in two
+                    inflight[executor.submit(_pool_run, job)] = job
                 if alone:
                     break
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
