@@ -15,12 +15,8 @@ from fjmj.runner import run_closed_loop
 from .conftest import EPS
 
 P2 = paper_2link()
-MODULES = {
-    "pd_gravity": (pd_gravity, pd_gravity.pd_gravity_law),
-    "singular_perturbation": (singular_perturbation,
-                              singular_perturbation.singular_perturbation_law),
-    "dsc_model": (dsc_model, dsc_model.dsc_model_law),
-}
+MODULES = {"pd_gravity": pd_gravity, "singular_perturbation": singular_perturbation,
+           "dsc_model": dsc_model}
 
 
 def arm(n: int) -> RobotParams:
@@ -41,7 +37,7 @@ def arm(n: int) -> RobotParams:
 def run(module, params, reference, duration, **gains):
     model = dyn.ChainModel.from_params(params)
     n = params.n
-    controller = module.make(params, model, module.Gains(n=n, **gains))
+    controller = module.LAW.make(params, model, module.Gains(n=n, **gains))
     result = run_closed_loop(
         make_plant("analytic", params, timestep=1e-3), controller, reference=reference,
         constraints=ConstantBounds(n=n, lower=5.0, upper=5.0),
@@ -89,8 +85,8 @@ def test_pd_gravity_set_point_is_an_equilibrium():
     ref = ConstantReference(n=2, value=[0.5, -0.3]).derivatives(0.0)
     theta_d = ref[0] + dyn.gravity_vector(model, ref[0]) / model.K
     x = np.concatenate([ref[0], np.zeros(2), theta_d, np.zeros(2)])
-    u, _, diag = pd_gravity.pd_gravity_law(0.0, x, ref, ConstantBounds(n=2).evaluate(0.0),
-                                           pd_gravity.State(), gains, model, 1e-3)
+    u, _, diag = pd_gravity.LAW.evaluate(0.0, x, ref, ConstantBounds(n=2).evaluate(0.0), (),
+                                         gains, model, 1e-3)
     np.testing.assert_array_equal(diag["theta_d"], theta_d)
     np.testing.assert_allclose(dyn.state_derivative(model, x, u, np.zeros(2)), 0.0,
                                atol=64 * EPS)
@@ -143,7 +139,7 @@ def test_singular_perturbation_error_is_the_quasi_static_order_one_over_k_term()
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_runs_on_other_arms(name, n):
     """The arm-independent defaults run 2 s of a 0.2 rad sine on 3- and 7-link arms."""
-    module, _ = MODULES[name]
+    module = MODULES[name]
     result = run(module, arm(n), Sine(n=n, amplitude=0.2, frequency=1.0), 2.0)
     assert result.status == "completed", result.message
     assert np.all(np.isfinite(result["u"]))
@@ -163,11 +159,12 @@ def _inputs(n=2, seed=1):
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_law_is_pure_and_reset_restores_the_initial_behaviour(name):
-    module, law = MODULES[name]
+    module = MODULES[name]
+    law = module.LAW.evaluate
     model = dyn.ChainModel.from_params(P2)
     gains = module.Gains(n=2)
     t, x, ref, bounds = _inputs()
-    controller = module.make(P2, model, gains)
+    controller = module.LAW.make(P2, model, gains)
     controller.reset(t, x, ref, bounds)
     state = controller.state
     before = [np.array(s, copy=True) for s in state]
@@ -212,7 +209,7 @@ def test_dsc_initial_state_has_zero_filter_error_and_zero_estimate():
     gains = dsc_model.Gains(n=2)
     t, x, ref, bounds = _inputs()
     state = dsc_model.initial_state(t, x, ref, bounds, gains, model)
-    _, _, diag = dsc_model.dsc_model_law(t, x, ref, bounds, state, gains, model, 1e-3)
+    _, _, diag = dsc_model.LAW.evaluate(t, x, ref, bounds, state, gains, model, 1e-3)
     np.testing.assert_array_equal(diag["y"], np.zeros((3, 2)))
     np.testing.assert_array_equal(diag["dgamma"], np.zeros((3, 2)))
     np.testing.assert_allclose(diag["d_hat"], 0.0, atol=16 * EPS)
@@ -230,7 +227,7 @@ def test_dsc_each_step_gives_its_surface_the_rate_minus_k_w():
     t, x, ref, bounds = _inputs(seed=3)
     state = dsc_model.initial_state(t, x, ref, bounds, gains, model)
     state = dsc_model.State(gamma=state.gamma * 1.1 + 1e-3, z=state.z + 0.2)  # nonzero y, d̂
-    law = dsc_model.dsc_model_law
+    law = dsc_model.LAW.evaluate
     _, _, diag = law(t, x, ref, bounds, state, gains, model, 1e-3)
     x = x.copy()
     x[2:4] = diag["alpha"][0]  # x2 = α1

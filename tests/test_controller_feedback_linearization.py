@@ -21,7 +21,7 @@ EXACT = observers.ObserverParams(kind="exact", gain=20.0)
 def run(params: RobotParams, gains: fl.Gains, duration: float, *, level: float = 0.0):
     """The brief's closed loop: analytic plant, 1 ms control, 0.5 sin t, bounds 5, d = level."""
     n = params.n
-    controller = fl.make(params, dyn.ChainModel.from_params(params), gains)
+    controller = fl.LAW.make(params, dyn.ChainModel.from_params(params), gains)
     return run_closed_loop(
         make_plant("analytic", params, timestep=DT), controller,
         reference=Sine(n=n, amplitude=0.5, frequency=1.0),
@@ -126,7 +126,7 @@ def test_law_makes_the_fourth_derivative_of_q_equal_v():
     for _ in range(5):
         y, ref, d = rng.uniform(-1, 1, 8), rng.uniform(-1, 1, (5, 2)), rng.normal(0, 1, 2)
         state = fl.initial_state(y, gains, model, d_hat0=d)
-        u, _, diag = fl.feedback_linearization_law(0.0, y, ref, bounds, state, gains, model, DT)
+        u, _, diag = fl.LAW.evaluate(0.0, y, ref, bounds, state, gains, model, DT)
         np.testing.assert_allclose(diag["d_hat"], d, rtol=0, atol=1e-14)
 
         def acc(t, y=y, u=u, d=d):
@@ -158,10 +158,8 @@ def test_law_is_pure_and_reset_restores_the_initial_behaviour():
     y = rng.uniform(-0.5, 0.5, 8)
     state = fl.FLState(z=rng.normal(0, 1, 2))
     inputs = (y.copy(), ref.derivatives(0.3), state.z.copy())
-    first = fl.feedback_linearization_law(0.3, y, ref.derivatives(0.3), bounds, state, gains,
-                                          model, DT)
-    second = fl.feedback_linearization_law(0.3, y, ref.derivatives(0.3), bounds, state, gains,
-                                           model, DT)
+    first = fl.LAW.evaluate(0.3, y, ref.derivatives(0.3), bounds, state, gains, model, DT)
+    second = fl.LAW.evaluate(0.3, y, ref.derivatives(0.3), bounds, state, gains, model, DT)
     assert np.array_equal(first[0], second[0])
     assert np.array_equal(first[1].z, second[1].z)
     assert first[2].keys() == second[2].keys()
@@ -170,7 +168,7 @@ def test_law_is_pure_and_reset_restores_the_initial_behaviour():
     # Inputs untouched.
     assert np.array_equal(y, inputs[0]) and np.array_equal(state.z, inputs[2])
 
-    controller = fl.make(params, model, gains)
+    controller = fl.LAW.make(params, model, gains)
     y0 = np.zeros(8)
     controller.reset(0.0, y0, ref.derivatives(0.0), bounds)
     u0, d0 = controller(0.0, y0, ref.derivatives(0.0), bounds, DT)
@@ -186,7 +184,7 @@ def test_law_is_pure_and_reset_restores_the_initial_behaviour():
 def test_controller_contract_and_diagnostics():
     params = arm(3)
     model = dyn.ChainModel.from_params(params)
-    controller = fl.make(params, model, fl.Gains(n=3, observer=EXACT))
+    controller = fl.LAW.make(params, model, fl.Gains(n=3, observer=EXACT))
     assert isinstance(controller, Controller)
     bounds = ConstantBounds(n=3).evaluate(0.0)
     ref = Sine(n=3).derivatives(0.0)
@@ -229,5 +227,5 @@ def test_gains_are_validated(kwargs, message):
 def test_make_rejects_gains_for_another_arm():
     params = paper_2link()
     with pytest.raises(ValueError) as info:
-        fl.make(params, dyn.ChainModel.from_params(params), fl.Gains(n=3))
+        fl.LAW.make(params, dyn.ChainModel.from_params(params), fl.Gains(n=3))
     assert str(info.value) == "n: expected 2 (the model's joints), got 3"

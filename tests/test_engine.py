@@ -12,6 +12,7 @@ variants of laws whose default observer is another one run 5 s (the compiled cod
 kernel with another integer code; the 20 s runs of every law keep the long horizon).
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from fjmj import disturbances as dist
 from fjmj import dynamics as dyn
 from fjmj import kinematics as kin
 from fjmj.controllers import CONTROLLERS, paper
+from fjmj.controllers.law import Diagnostic
 from fjmj.crosscheck import random_params, random_state, relative_difference
 from fjmj.scenario import load_scenario
 
@@ -336,12 +338,12 @@ def test_a_step_that_disagrees_with_its_declared_diagnostics_is_an_internal_erro
     scen = load_scenario(PAPER_DOWN, controller={"kind": "pd_gravity"},
                          overrides=["run.duration=0.01"])
     ctrl = scen.build_controller()
-    shapes = dict(ctrl._shapes)
+    diagnostics = dict(ctrl.law.diagnostics)
     if change == "one more":
-        shapes.pop("kd")
+        diagnostics.pop("kd")
     else:
-        shapes["extra"] = ()
-    ctrl._shapes = shapes
+        diagnostics["extra"] = Diagnostic((), ("1",))
+    ctrl.law = dataclasses.replace(ctrl.law, diagnostics=diagnostics)
     with pytest.raises(RuntimeError, match=r"^internal error: the step of the pd_gravity law"):
         runner.run_closed_loop(
             scen.build_plant(kind="analytic"), ctrl, reference=scen.reference,

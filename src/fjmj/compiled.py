@@ -94,6 +94,32 @@ def _source(func: Callable) -> bytes:
     return text
 
 
+def unroll(items: tuple) -> tuple:
+    """``for a in unroll(items)``: a loop over a tuple whose items differ in type (arrays of
+    different dimensions); uncompiled the tuple itself, compiled numba's ``literal_unroll``
+    (`jit` puts it in), which compiles the body once per item."""
+    return items
+
+
+def bound(func: Callable, **names: Callable) -> Callable:
+    """A copy of the kernel `func` in which the global `names` stand for the given kernels:
+    the reference calls them as they are, and `jit` of the copy compiles them into its twin
+    (one copy per binding; make it once and keep it, as `jit` caches by function).
+
+    Raises:
+        ValueError: `func` or a bound name is not a kernel.
+    """
+    for obj in (func, *names.values()):
+        if not is_kernel(obj):
+            raise ValueError(f"{getattr(obj, '__qualname__', obj)!r} is not a kernel")
+    copy = types.FunctionType(func.__code__, {**func.__globals__, **names}, func.__name__,
+                              func.__defaults__, func.__closure__)
+    copy.__qualname__ = func.__qualname__
+    copy.__module__ = func.__module__
+    copy.__doc__ = func.__doc__
+    return kernel(inline=getattr(func, "__fjmj_inline__", False))(copy)
+
+
 def jit(func: Callable, *, bind: dict[str, Callable] | None = None) -> Callable:
     """The numba-compiled twin of the kernel `func` (built once per process, cached on disk).
 
@@ -120,6 +146,8 @@ def jit(func: Callable, *, bind: dict[str, Callable] | None = None) -> Callable:
         obj = bind.get(name, names.get(name))
         if is_kernel(obj) and obj is not func:
             names[name] = jit(obj)
+        elif obj is unroll:
+            names[name] = numba.literal_unroll
     copy = types.FunctionType(func.__code__, names, func.__name__, func.__defaults__,
                               func.__closure__)
     copy.__qualname__ = f"{func.__qualname__}_{source_key(func, bind)}"

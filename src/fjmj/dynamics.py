@@ -388,6 +388,17 @@ def gravity_k(c, q):
     return gravity_into_k(c.cos0, c.sin0, c.gravity, c.E, q, np.empty(n), np.empty(n))
 
 
+@kernel(inline=True)
+def chain_terms_k(c, y):
+    """What a law reads first from the measured state y (4n,): the views q, q̇, θ, θ̇ and the
+    chain's M(q) (n, n), C(q, q̇) (n, n) and G(q) (n,)."""
+    n = c.K.shape[0]
+    q = y[:n]
+    dq = y[n : 2 * n]
+    return (q, dq, y[2 * n : 3 * n], y[3 * n :], mass_matrix_k(c, q), coriolis_k(c, q, dq),
+            gravity_k(c, q))
+
+
 @kernel
 def bias_k(c, q, dq):
     """C(q, q̇) q̇ + G(q), (..., n)."""

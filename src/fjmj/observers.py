@@ -164,6 +164,15 @@ def initial_state(obs: ObserverParams, M: np.ndarray, dq: np.ndarray,
     return initial_state_k(obs.code, obs.gain, M, dq, np.asarray(d_hat0, dtype=np.float64))
 
 
+def initial_at(obs: ObserverParams, model: dyn.ChainModel, y: np.ndarray,
+               d_hat0: np.ndarray | None = None) -> np.ndarray:
+    """z(0) such that d̂(0) = d_hat0 (N·m, default 0) at the measured state y (4n,) of the
+    chain `model` (`initial_state` with M(q))."""
+    n = model.n
+    d_hat0 = np.zeros(n) if d_hat0 is None else d_hat0
+    return initial_state(obs, dyn.mass_matrix(model, y[:n]), y[n : 2 * n], d_hat0)
+
+
 def advance(obs: ObserverParams, z: np.ndarray, r: np.ndarray, dt: float) -> np.ndarray:
     """Exact solution of ż = -c z + r over dt with r held."""
     return advance_k(z, r, obs.decay(dt), obs.gain)

@@ -1,7 +1,7 @@
 """The `Controller` protocol and the registry that maps a scenario's `controller.kind` to a law.
 
-A law is one module under `fjmj.controllers` (a pure function of arrays plus a thin stateful
-wrapper) and one line in `CONTROLLERS`: its gains dataclass and its factory. The scenario
+A law is one module under `fjmj.controllers` that declares it (`fjmj.controllers.law.Law`: its
+gains, its kernel, its parameters and diagnostics) and one line in `CONTROLLERS`. The scenario
 loader parses ``[controller]`` from the gains dataclass's fields, so a new law never touches
 the loader. External laws come in through `fjmj.controllers.plugins` (``--controller
 package.module:factory`` or the ``fjmj.controllers`` entry-point group).
@@ -70,16 +70,20 @@ class ControllerSpec:
 
 
 def _registry() -> dict[str, ControllerSpec]:
-    from fjmj.controllers import dsc_model, paper, pd_gravity, singular_perturbation
-    from fjmj.controllers import feedback_linearization as fl
+    from fjmj.controllers import (
+        dsc_model,
+        feedback_linearization,
+        paper,
+        pd_gravity,
+        singular_perturbation,
+    )
 
-    sp = singular_perturbation
     return {
         "paper": ControllerSpec(paper.PaperGains, paper.make, paper.SUMMARY),
-        "pd_gravity": ControllerSpec(pd_gravity.Gains, pd_gravity.make, pd_gravity.SUMMARY),
-        "singular_perturbation": ControllerSpec(sp.Gains, sp.make, sp.SUMMARY),
-        "feedback_linearization": ControllerSpec(fl.Gains, fl.make, fl.SUMMARY),
-        "dsc_model": ControllerSpec(dsc_model.Gains, dsc_model.make, dsc_model.SUMMARY),
+        "pd_gravity": pd_gravity.LAW.spec(),
+        "singular_perturbation": singular_perturbation.LAW.spec(),
+        "feedback_linearization": feedback_linearization.LAW.spec(),
+        "dsc_model": dsc_model.LAW.spec(),
     }
 
 

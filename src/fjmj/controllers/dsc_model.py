@@ -55,10 +55,9 @@ Limits of this design (measured on the analytic plant at Δt = 1 ms, tuning the 
   defaults reach a rotor speed of 4.93 rad/s against the bound 5, and k_2 = 12 (instead of
   10) with k_3 = 20 sets up an oscillation that leaves the bound within 0.7 s.
 
-The law is the kernel `dsc_model_law_k` (`fjmj.compiled`): the pure function `dsc_model_law`
-calls it uncompiled, and `dsc_model_step_k` is its form for the compiled loop; `make` wraps it
-for the runner. The filters' e^{-Δt/ω} depends only on constants and is computed beforehand
-(numpy's exp, outside the kernel).
+The law is the kernel `dsc_model_law_k`, declared as `LAW` (`fjmj.controllers.law`). The
+filters' e^{-Δt/ω} depends only on constants and is computed beforehand (numpy's exp, outside
+the kernel).
 """
 
 from __future__ import annotations
@@ -70,12 +69,12 @@ import numpy as np
 
 from fjmj import dynamics as dyn
 from fjmj import observers
-from fjmj.compiled import kernel, put_k
-from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_k
-from fjmj.controllers.gains import positive_table
-from fjmj.controllers.paper import sdf, sdf_k
-from fjmj.controllers.wrapper import LawController
-from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k
+from fjmj.compiled import kernel
+from fjmj.constraints import Bounds, constrained_quantities_k
+from fjmj.controllers.gains import check_joints, positive_table
+from fjmj.controllers.law import Diagnostic, Law
+from fjmj.controllers.paper import sdf_k, zero_filter_error
+from fjmj.dynamics import chain_terms_k, matvec_k
 from fjmj.observers import advance_k, estimate_k, observer_input_k
 from fjmj.search import Search
 
@@ -106,8 +105,7 @@ class Gains:
         default_factory=lambda: observers.ObserverParams(kind="exact", gain=OBSERVER_GAIN))
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.n, int) and self.n >= 1):
-            raise ValueError(f"n: expected an integer >= 1, got {self.n!r}")
+        check_joints(self.n)
         for name, rows in (("k", 4), ("omega", 3)):
             scale = getattr(self, f"{name}_scale")
             if not (np.isfinite(scale) and scale > 0):
@@ -135,27 +133,24 @@ def filter_decay(gains: Gains, dt: float) -> np.ndarray:
 
 
 @kernel
-def dsc_model_law_k(y, x_d, dx_d, lower, upper, d_lower, d_upper, gamma, z, k, om, fdecay, c,
-                    obs_kind, obs_gain, decay):
-    """The law on arrays (see `dsc_model_law`) and one step of its filters and observer.
+def dsc_model_law_k(y, ref, lower, upper, d_lower, d_upper, table, params, state):
+    """The law on arrays (`fjmj.controllers.law`) and one step of its filters and observer.
 
-    Args (n joints): y (4n,); x_d, dx_d (n,); the bounds (4, n); gamma (3, n), z (n,) the
-    state; k (4, n), om (3, n) the gains; fdecay = e^{-Δt/ω} (3, n); c the chain's
-    `ChainArrays`; obs_kind, obs_gain the observer (`observers.KIND_CODES`); decay =
-    e^{-c Δt}.
+    params = (k (4, n), ω (3, n) the gains, fdecay = e^{-Δt/ω} (3, n), c the chain's
+    `ChainArrays`, obs_kind, obs_gain the observer (`observers.KIND_CODES`), decay =
+    e^{-c Δt}); state = (γ (3, n), z (n,)), advanced to t + Δt; no table; x_d and ẋ_d are
+    used.
 
     Returns:
-        u (n,); γ, z at t + Δt; the diagnostics (s, w (4, n), alpha, gamma, dgamma, y (3, n),
-        d_hat, ddq_des, ddtheta_des (n,)) in the order of DIAGNOSTIC_SHAPES.
+        u (n,) N·m and the diagnostics s, w (4, n), alpha, gamma, dgamma, y (3, n), d_hat,
+        ddq_des, ddtheta_des (n,), in the order of DIAGNOSTICS.
     """
+    k, om, fdecay, c, obs_kind, obs_gain, decay = params
+    gamma, z = state
+    x_d = ref[0]
+    dx_d = ref[1]
     n = x_d.shape[-1]
-    q = y[:n]
-    dq = y[n : 2 * n]
-    theta = y[2 * n : 3 * n]
-    dtheta = y[3 * n :]
-    M = mass_matrix_k(c, q)
-    C = coriolis_k(c, q, dq)
-    G = gravity_k(c, q)
+    q, dq, theta, dtheta, M, C, G = chain_terms_k(c, y)
     d_hat = estimate_k(obs_kind, obs_gain, z, M, dq)
 
     s, mu, nu, h = sdf_k(constrained_quantities_k(y, x_d), lower, upper, d_lower,
@@ -197,82 +192,16 @@ def dsc_model_law_k(y, x_d, dx_d, lower, upper, d_lower, d_upper, gamma, z, k, o
     dgamma[2] = dgamma4
     gamma_next = a + (gamma - a) * fdecay
     z_next = advance_k(z, observer_input_k(c, obs_kind, obs_gain, y, M, C, G), decay, obs_gain)
-    return u, gamma_next, z_next, (s, w, alpha, gamma.copy(), dgamma, gamma - a, d_hat,
-                                   ddq_des, ddtheta_des)
-
-
-def dsc_model_law(
-    t: float,
-    y: np.ndarray,
-    ref: np.ndarray,
-    bounds: Bounds,
-    state: State,
-    gains: Gains,
-    model: dyn.ChainModel,
-    dt: float,
-) -> tuple[np.ndarray, State, dict[str, np.ndarray]]:
-    """One evaluation of the law and one step of its filters and observer (`dsc_model_law_k`).
-
-    Args:
-        t: s, time (unused: the law is time-invariant given ref and bounds).
-        y: (4n,) measured state (q, q̇, θ, θ̇); must lie inside the constraints.
-        ref: (5, n) x_d and its derivatives (x_d and ẋ_d are used).
-        bounds: F_j1, F_j2 and Ḟ at t, each (4, n).
-        state: filter and observer state at t.
-        gains: k, omega, observer.
-        model: the analytic chain (M, C, G, K, J, B).
-        dt: s, control period: how far the filters and observer are advanced.
-
-    Returns:
-        u (n,) N·m; the state at t + dt; diagnostics s, w (4, n), alpha, gamma, dgamma, y
-        (3, n), d_hat (n,), ddq_des and ddtheta_des (n,).
-    """
-    obs = gains.observer
-    u, gamma, z, diag = dsc_model_law_k(
-        np.asarray(y, dtype=np.float64), ref[0], ref[1], bounds.lower, bounds.upper,
-        bounds.d_lower, bounds.d_upper, state.gamma, state.z, gains.k, gains.omega,
-        filter_decay(gains, dt), model.arrays, obs.code, obs.gain, obs.decay(dt))
-    return u, State(gamma=gamma, z=z), dict(zip(DIAGNOSTIC_SHAPES, diag, strict=True))
-
-
-@kernel
-def dsc_model_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out,
-                     diag):
-    """`dsc_model_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
-
-    params = (k, ω, e^{-Δt/ω}, chain, observer kind, observer gain, decay); state = (γ, z),
-    advanced in place; no table. Returns the diagnostic width written.
-    """
-    k, om, fdecay, c, obs_kind, obs_gain, decay = params
-    gamma, z = state
-    u, gamma_next, z_next, d = dsc_model_law_k(y, ref[0], ref[1], lower, upper, d_lower,
-                                               d_upper, gamma, z, k, om, fdecay, c, obs_kind,
-                                               obs_gain, decay)
-    u_out[:] = u
-    o = put_k(diag, 0, d[0])
-    o = put_k(diag, o, d[1])
-    o = put_k(diag, o, d[2])
-    o = put_k(diag, o, d[3])
-    o = put_k(diag, o, d[4])
-    o = put_k(diag, o, d[5])
-    o = put_k(diag, o, d[6])
-    o = put_k(diag, o, d[7])
-    o = put_k(diag, o, d[8])
+    diagnostics = (s, w, alpha, gamma.copy(), dgamma, gamma - a, d_hat, ddq_des, ddtheta_des)
     gamma[:] = gamma_next
     z[:] = z_next
-    return o
+    return u, diagnostics
 
 
-def compiled(controller: LawController, t: np.ndarray, dt: float):
-    """The compiled path from the current state (`engine.CompiledLaw`)."""
-    from fjmj.engine import CompiledLaw
-
-    g, obs = controller.gains, controller.gains.observer
-    params = (g.k, g.omega, filter_decay(g, dt), controller.model.arrays, obs.code,
-              float(obs.gain), obs.decay(dt))
-    state = (controller.state.gamma.copy(), controller.state.z.copy())
-    return CompiledLaw(name="the dsc_model law", step=dsc_model_step_k, params=params,
-                       state=state, table=np.zeros((len(t), 0)))
+def _params(gains: Gains, model: dyn.ChainModel, dt: float) -> tuple:
+    obs = gains.observer
+    return (gains.k, gains.omega, filter_decay(gains, dt), model.arrays, obs.code,
+            float(obs.gain), obs.decay(dt))
 
 
 def initial_state(
@@ -285,47 +214,31 @@ def initial_state(
     *,
     d_hat0: np.ndarray | None = None,
 ) -> State:
-    """γ_j(0) = α_{j-1}(0)/h_j(0) (zero filter error) and z(0) giving d̂(0) = d_hat0 (default 0).
-
-    α_{j-1} depends on γ_{j-1} only (through w_{j-1} and γ̇_{j-1}), so one pass in the order
-    j = 2, 3, 4 sets each γ_j exactly.
-    """
-    n = model.n
-    q, dq = y[:n], y[n : 2 * n]
-    M = dyn.mass_matrix(model, q)
-    d_hat0 = np.zeros(n) if d_hat0 is None else np.asarray(d_hat0, dtype=np.float64)
-    z0 = observers.initial_state(gains.observer, M, dq, d_hat0)
-    h = sdf(constrained_quantities(y, ref[0], n), bounds).h
-    gamma = np.zeros((3, n))
-    for j in range(3):
-        _, _, diag = dsc_model_law(t, y, ref, bounds, State(gamma.copy(), z0), gains, model, 0.0)
-        gamma[j] = diag["alpha"][j] / h[j + 1]
+    """γ_j(0) = α_{j-1}(0)/h_j(0) (zero filter error, `paper.zero_filter_error`: α_{j-1}
+    depends on γ_{j-1} only, so its first pass sets each γ_j exactly) and z(0) giving d̂(0) =
+    d_hat0 (default 0)."""
+    z0 = observers.initial_at(gains.observer, model, y, d_hat0)
+    gamma = zero_filter_error(LAW.evaluate, State, t, y, ref, bounds, z0, gains, model)
     return State(gamma=gamma, z=z0)
 
 
-DIAGNOSTIC_SHAPES = {
-    "s": (4,), "w": (4,), "alpha": (3,), "gamma": (3,), "dgamma": (3,), "y": (3,),
-    "d_hat": (), "ddq_des": (), "ddtheta_des": (),
-}
-
-#: Unit of each diagnostic, by step j (row) where rows differ (as `paper.DIAGNOSTIC_UNITS`).
-DIAGNOSTIC_UNITS = {
-    "s": ("1/rad", "s/rad", "1/rad", "s/rad"),
-    "w": ("1/rad", "s/rad", "1/rad", "s/rad"),
-    "alpha": ("rad/s", "rad", "rad/s"),  # α_1..α_3: commands for x2, x3, x4
-    "gamma": ("s/rad", "1/rad", "s/rad"),  # γ_2..γ_4, filter outputs tracking α_{j-1}/h_j
-    "dgamma": ("1/rad", "1/(rad·s)", "1/rad"),  # γ̇_2..γ̇_4
-    "y": ("s/rad", "1/rad", "s/rad"),  # y_j = γ_j - α_{j-1}/h_j
-    "d_hat": ("N·m",),
-    "ddq_des": ("rad/s²",),  # q̈* of step 2
-    "ddtheta_des": ("rad/s²",),  # θ̈* of step 4
+#: Units by step j (row) where rows differ (as `paper.DIAGNOSTIC_UNITS`).
+DIAGNOSTICS = {
+    "s": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),
+    "w": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),
+    "alpha": Diagnostic((3,), ("rad/s", "rad", "rad/s")),  # α_1..α_3: commands for x2..x4
+    # γ_2..γ_4, filter outputs tracking α_{j-1}/h_j
+    "gamma": Diagnostic((3,), ("s/rad", "1/rad", "s/rad")),
+    "dgamma": Diagnostic((3,), ("1/rad", "1/(rad·s)", "1/rad")),  # γ̇_2..γ̇_4
+    "y": Diagnostic((3,), ("s/rad", "1/rad", "s/rad")),  # y_j = γ_j - α_{j-1}/h_j
+    "d_hat": Diagnostic((), ("N·m",)),
+    "ddq_des": Diagnostic((), ("rad/s²",)),  # q̈* of step 2
+    "ddtheta_des": Diagnostic((), ("rad/s²",)),  # θ̈* of step 4
 }
 
 SUMMARY = ("dynamic surface control on the paper's SDF states with full model cancellation "
            "and the exact NDO")
 
 
-def make(params, model: dyn.ChainModel, gains: Gains) -> LawController:
-    """The registry's factory: the pure law with its state (the law needs only the model)."""
-    return LawController("dsc_model", dsc_model_law, initial_state, DIAGNOSTIC_SHAPES,
-                         DIAGNOSTIC_UNITS, gains, model, compiled=compiled)
+LAW = Law(kind="dsc_model", summary=SUMMARY, gains=Gains, kernel=dsc_model_law_k,
+          diagnostics=DIAGNOSTICS, params=_params, initial=initial_state)

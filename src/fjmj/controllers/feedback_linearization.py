@@ -31,9 +31,8 @@ The disturbance estimate is the NDO of `fjmj.observers` chosen by ``Gains.observ
 (the default, d̂ = 0), "exact" (momentum-consistent, gain c) or "paper" (eq. (5) of the paper
 as printed). It ignores link damping (zero for the presets). d̂(0) = 0.
 
-The law is the kernel `feedback_linearization_law_k` (`fjmj.compiled`): the pure function
-`feedback_linearization_law` calls it uncompiled, and `feedback_linearization_step_k` is its
-form for the compiled loop; `make` wraps it for the runner.
+The law is the kernel `feedback_linearization_law_k`, declared as `LAW`
+(`fjmj.controllers.law`).
 """
 
 from __future__ import annotations
@@ -45,10 +44,11 @@ import numpy as np
 
 from fjmj import dynamics as dyn
 from fjmj import observers
-from fjmj.compiled import kernel, put_k
+from fjmj.compiled import kernel
 from fjmj.constraints import Bounds
-from fjmj.controllers.wrapper import LawController
-from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k, solve_spd_k
+from fjmj.controllers.gains import check_joints
+from fjmj.controllers.law import Diagnostic, Law
+from fjmj.dynamics import chain_terms_k, matvec_k, solve_spd_k
 from fjmj.inverse_dynamics import torque_jet_k
 from fjmj.observers import advance_k, estimate_k, observer_input_k
 from fjmj.search import Search
@@ -80,8 +80,7 @@ class Gains:
     observer: observers.ObserverParams = field(default_factory=_no_observer)  # gain in 1/s
 
     def __post_init__(self) -> None:
-        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
-            raise ValueError(f"n: expected an integer >= 1, got {self.n!r}")
+        check_joints(self.n)
         bw = self.bandwidth
         if isinstance(bw, bool) or not isinstance(bw, (int, float, np.floating, np.integer)) \
                 or not (np.isfinite(bw) and bw > 0):
@@ -103,25 +102,22 @@ class FLState(NamedTuple):
 
 
 @kernel
-def feedback_linearization_law_k(y, ref, z, c, k, obs_kind, obs_gain, decay):
-    """The law on arrays (see `feedback_linearization_law`) and one step of its observer.
+def feedback_linearization_law_k(y, ref, lower, upper, d_lower, d_upper, table, params, state):
+    """The law on arrays (`fjmj.controllers.law`) and one step of its observer.
 
-    Args (n joints): y (4n,); ref (5, n); z (n,) the observer state; c the chain's
-    `ChainArrays`; k (4,) the error gains k0..k3; obs_kind, obs_gain the observer
-    (`observers.KIND_CODES`); decay = e^{-c dt}.
+    params = (c the chain's `ChainArrays`, k (4,) the error gains k0..k3 (`Gains.error_gains`),
+    obs_kind, obs_gain the observer (`observers.KIND_CODES`), decay = e^{-c dt}); state = (z,)
+    the observer's (n,), advanced to t + dt; no table; the bounds are not used.
 
     Returns:
-        u (n,); z at t + dt; the diagnostics (e (4, n), ddq, dddq, v, ddtheta_cmd, d_hat,
-        z_obs, each (n,)) in the order of DIAGNOSTIC_SHAPES.
+        u (n,) N·m and the diagnostics e (4, n) (e, ė, ë, e⃛ of q - x_d), ddq, dddq (n,) the
+        model's q̈ and q⃛, v (n,) the commanded q⁽⁴⁾, ddtheta_cmd, d_hat, z_obs (n,), in the
+        order of DIAGNOSTICS.
     """
+    c, k, obs_kind, obs_gain, decay = params
+    z = state[0]
     n = ref.shape[-1]
-    q = y[:n]
-    dq = y[n : 2 * n]
-    theta = y[2 * n : 3 * n]
-    dtheta = y[3 * n :]
-    M = mass_matrix_k(c, q)
-    C = coriolis_k(c, q, dq)
-    G = gravity_k(c, q)
+    q, dq, theta, dtheta, M, C, G = chain_terms_k(c, y)
     d_hat = estimate_k(obs_kind, obs_gain, z, M, dq)
     K = c.K
     Dl = c.link_damping
@@ -142,102 +138,31 @@ def feedback_linearization_law_k(y, ref, z, c, k, obs_kind, obs_gain, decay):
     u = c.J * ddtheta_cmd + c.B * dtheta - spring
 
     z_next = advance_k(z, observer_input_k(c, obs_kind, obs_gain, y, M, C, G), decay, obs_gain)
-    return u, z_next, (e, jet[2].copy(), jet[3].copy(), v, ddtheta_cmd, d_hat, z.copy())
-
-
-def feedback_linearization_law(
-    t: float,
-    y: np.ndarray,
-    ref: np.ndarray,
-    bounds: Bounds,
-    state: FLState,
-    gains: Gains,
-    model: dyn.ChainModel,
-    dt: float,
-) -> tuple[np.ndarray, FLState, dict[str, np.ndarray]]:
-    """One evaluation of the law and one step of its observer (`feedback_linearization_law_k`).
-
-    Args:
-        t: s, time (unused: the law is time-invariant).
-        y: (4n,) measured state (q, q̇, θ, θ̇).
-        ref: (5, n) x_d, ẋ_d, ẍ_d, x_d⁽³⁾, x_d⁽⁴⁾ in rad, rad/s, ..., rad/s⁴.
-        bounds: constraint bounds at t (unused: the law does not see the constraints).
-        state: observer state at t.
-        gains: design parameters.
-        model: the analytic chain (M, C, G, K, J, B, link damping).
-        dt: s, control period: how far the observer is advanced.
-
-    Returns:
-        u (n,) N·m; the state at t + dt; diagnostics e (4, n) (e, ė, ë, e⃛ of q - x_d),
-        ddq, dddq (n,) the model's q̈ and q⃛, v (n,) the commanded q⁽⁴⁾, ddtheta_cmd (n,),
-        d_hat (n,), z_obs (n,).
-    """
-    obs = gains.observer
-    u, z, diag = feedback_linearization_law_k(
-        np.asarray(y, dtype=np.float64), ref, state.z, model.arrays, gains.error_gains(),
-        obs.code, obs.gain, obs.decay(dt))
-    return u, FLState(z=z), dict(zip(DIAGNOSTIC_SHAPES, diag, strict=True))
-
-
-@kernel
-def feedback_linearization_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params,
-                                  state, u_out, diag):
-    """`feedback_linearization_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
-
-    params = (chain, error gains, observer kind, observer gain, decay); state = (z,), advanced
-    in place; no table. Returns the diagnostic width written.
-    """
-    c, k, obs_kind, obs_gain, decay = params
-    z = state[0]
-    u, z_next, d = feedback_linearization_law_k(y, ref, z, c, k, obs_kind, obs_gain, decay)
-    u_out[:] = u
-    o = put_k(diag, 0, d[0])
-    o = put_k(diag, o, d[1])
-    o = put_k(diag, o, d[2])
-    o = put_k(diag, o, d[3])
-    o = put_k(diag, o, d[4])
-    o = put_k(diag, o, d[5])
-    o = put_k(diag, o, d[6])
+    diagnostics = (e, jet[2].copy(), jet[3].copy(), v, ddtheta_cmd, d_hat, z.copy())
     z[:] = z_next
-    return o
+    return u, diagnostics
 
 
-def compiled(controller: LawController, t: np.ndarray, dt: float):
-    """The compiled path from the current state (`engine.CompiledLaw`)."""
-    from fjmj.engine import CompiledLaw
-
-    g, obs = controller.gains, controller.gains.observer
-    params = (controller.model.arrays, g.error_gains(), obs.code, float(obs.gain),
-              obs.decay(dt))
-    return CompiledLaw(name="the feedback_linearization law",
-                       step=feedback_linearization_step_k, params=params,
-                       state=(controller.state.z.copy(),), table=np.zeros((len(t), 0)))
+def _params(gains: Gains, model: dyn.ChainModel, dt: float) -> tuple:
+    obs = gains.observer
+    return (model.arrays, gains.error_gains(), obs.code, float(obs.gain), obs.decay(dt))
 
 
 def initial_state(y: np.ndarray, gains: Gains, model: dyn.ChainModel, *,
                   d_hat0: np.ndarray | None = None) -> FLState:
     """z(0) giving d̂(0) = d_hat0 (default 0) at the measured state y (4n,)."""
-    n = model.n
-    q, dq = y[:n], y[n : 2 * n]
-    d_hat0 = np.zeros(n) if d_hat0 is None else np.asarray(d_hat0, dtype=np.float64)
-    M = dyn.mass_matrix(model, q)
-    return FLState(z=observers.initial_state(gains.observer, M, dq, d_hat0))
+    return FLState(z=observers.initial_at(gains.observer, model, y, d_hat0))
 
 
-#: Shape of each diagnostic before the joint axis.
-DIAGNOSTIC_SHAPES = {
-    "e": (4,), "ddq": (), "dddq": (), "v": (), "ddtheta_cmd": (), "d_hat": (), "z_obs": (),
-}
-
-#: Unit of each diagnostic (one per row of e).
-DIAGNOSTIC_UNITS = {
-    "e": ("rad", "rad/s", "rad/s²", "rad/s³"),  # e = q - x_d and its first three derivatives
-    "ddq": ("rad/s²",),  # q̈ from the link equation with d̂
-    "dddq": ("rad/s³",),  # q⃛ from its derivative with d̂̇ = 0
-    "v": ("rad/s⁴",),  # commanded q⁽⁴⁾
-    "ddtheta_cmd": ("rad/s²",),  # commanded rotor acceleration θ̈
-    "d_hat": ("N·m",),
-    "z_obs": ("N·m",),
+DIAGNOSTICS = {
+    # e = q - x_d and its first three derivatives
+    "e": Diagnostic((4,), ("rad", "rad/s", "rad/s²", "rad/s³")),
+    "ddq": Diagnostic((), ("rad/s²",)),  # q̈ from the link equation with d̂
+    "dddq": Diagnostic((), ("rad/s³",)),  # q⃛ from its derivative with d̂̇ = 0
+    "v": Diagnostic((), ("rad/s⁴",)),  # commanded q⁽⁴⁾
+    "ddtheta_cmd": Diagnostic((), ("rad/s²",)),  # commanded rotor acceleration θ̈
+    "d_hat": Diagnostic((), ("N·m",)),
+    "z_obs": Diagnostic((), ("N·m",)),
 }
 
 SUMMARY = ("exact feedback linearisation of the flexible-joint model (Spong 1987), error poles "
@@ -250,7 +175,6 @@ def _initial(t: float, y: np.ndarray, ref: np.ndarray, bounds: Bounds, gains: Ga
     return initial_state(y, gains, model)
 
 
-def make(params, model: dyn.ChainModel, gains: Gains) -> LawController:
-    """The registry's factory: the pure law with its state (the law needs only the model)."""
-    return LawController("feedback_linearization", feedback_linearization_law, _initial,
-                         DIAGNOSTIC_SHAPES, DIAGNOSTIC_UNITS, gains, model, compiled=compiled)
+LAW = Law(kind="feedback_linearization", summary=SUMMARY, gains=Gains,
+          kernel=feedback_linearization_law_k, diagnostics=DIAGNOSTICS, params=_params,
+          initial=_initial)

@@ -1,6 +1,9 @@
-"""Validation of controller gains: per-joint vectors and per-step tables of positive values."""
+"""Validation of controller gains: the joint count, per-joint vectors and per-step tables of
+positive values, and `PerJointGains`, the base of a law whose gains are all per joint."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -40,3 +43,27 @@ def positive_table(value: object, rows: int, n: int, name: str) -> np.ndarray:
         raise ValueError(f"{name}: expected finite values > 0, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
+
+
+def check_joints(n: object) -> None:
+    """The check of every gains dataclass's first field ``n``, the number of joints.
+
+    Raises:
+        ValueError: n is not an integer >= 1.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n: expected an integer >= 1, got {n!r}")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PerJointGains:
+    """Gains whose every field after ``n`` takes a scalar or one value per joint, each finite
+    and > 0 (read-only (n,) vectors once made)."""
+
+    n: int  # number of joints
+
+    def __post_init__(self) -> None:
+        check_joints(self.n)
+        for f in fields(self)[1:]:
+            object.__setattr__(self, f.name, positive_per_joint(getattr(self, f.name), self.n,
+                                                                f.name))

@@ -496,28 +496,36 @@ def initial_state(
     *,
     d_hat0: np.ndarray | None = None,
 ) -> PaperState:
-    """γ_j(0) = α_{j-1}(0)/h_j(0) (zero filter error) and z(0) giving d̂(0) = d_hat0 (default 0).
+    """γ_j(0) = α_{j-1}(0)/h_j(0) (zero filter error, `zero_filter_error`) and z(0) giving
+    d̂(0) = d_hat0 (default 0)."""
+    z0 = observers.initial_at(gains.observer, model, x, d_hat0)
+    gamma = zero_filter_error(paper_law, PaperState, t, x, ref, bounds, z0, gains, model)
+    return PaperState(gamma=gamma, z=z0)
 
-    α_{j-1} depends on γ (α2 on γ2 through γ̇2 and on γ3 through τ = h3 w3), so γ(0) is a fixed
-    point γ = α(γ)/h. It is found by repeated passes in the order j = 2, 3, 4 (a few passes
-    reach rounding level; a pass that changes nothing ends the loop).
+
+def zero_filter_error(evaluate, state_type, t: float, y: np.ndarray, ref: np.ndarray,
+                      bounds: Bounds, z0: np.ndarray, gains, model: dyn.ChainModel) -> np.ndarray:
+    """The filter outputs γ (3, n) with zero filter error at the first sample, γ_j = α_{j-1}/h_j
+    (a law of the paper's structure: this module's, `dsc_model`'s).
+
+    α depends on γ (in the paper's law α2 on γ2 through γ̇2 and on γ3 through τ = h3 w3), so γ
+    is a fixed point γ = α(γ)/h. It is found by repeated passes in the order j = 2, 3, 4 (a
+    few passes reach rounding level; a pass that changes nothing ends the loop). `evaluate`
+    is the law's numpy call (t, y, ref, bounds, state, gains, model, dt) -> (u, state,
+    diagnostics with "alpha"), with state_type(gamma, z).
     """
     n = model.n
-    q, dq = x[:n], x[n : 2 * n]
-    M = dyn.mass_matrix(model, q)
-    d_hat0 = np.zeros(n) if d_hat0 is None else np.asarray(d_hat0, dtype=np.float64)
-    z0 = observers.initial_state(gains.observer, M, dq, d_hat0)
-    h = sdf(constrained_quantities(x, ref[0], n), bounds).h
+    h = sdf(constrained_quantities(y, ref[0], n), bounds).h
     gamma = np.zeros((3, n))
     for _ in range(100):
         previous = gamma.copy()
         for j in range(3):
-            _, _, diag = paper_law(t, x, ref, bounds, PaperState(gamma.copy(), z0), gains,
-                                   model, 0.0)
+            _, _, diag = evaluate(t, y, ref, bounds, state_type(gamma.copy(), z0), gains,
+                                  model, 0.0)
             gamma[j] = diag["alpha"][j] / h[j + 1]
         if np.array_equal(gamma, previous):
             break
-    return PaperState(gamma=gamma, z=z0)
+    return gamma
 
 
 DIAGNOSTIC_SHAPES = {

@@ -39,23 +39,19 @@ pose; with the "horizontal" zero angle at q_d = 0.5 rad the slowest linearised d
 linearised decay rate there is 0.69 1/s): a motor-side damper cannot damp the link mode fast
 through a stiff motor spring.
 
-The law is the kernel `pd_gravity_law_k` (`fjmj.compiled`): the pure function `pd_gravity_law`
-calls it uncompiled, and `pd_gravity_step_k` is its form for the compiled loop; `make` wraps it
-for the runner.
+The law is the kernel `pd_gravity_law_k`, declared as `LAW` (`fjmj.controllers.law`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
 from fjmj import dynamics as dyn
-from fjmj.compiled import kernel, put_k
-from fjmj.constraints import Bounds
-from fjmj.controllers.gains import positive_per_joint
-from fjmj.controllers.wrapper import LawController
+from fjmj.compiled import kernel
+from fjmj.controllers.gains import PerJointGains
+from fjmj.controllers.law import Diagnostic, Law
 from fjmj.dynamics import gravity_k, mass_matrix_k
 from fjmj.search import Search
 
@@ -65,41 +61,30 @@ ZETA = 1.2  # 1, damping ratio of the link mode in the K_d rule
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class Gains:
-    """Arm-independent gains of the PD + gravity law (scaled to the arm by the module's rule).
+class Gains(PerJointGains):
+    """Arm-independent gains of the PD + gravity law (scaled to the arm by the module's rule),
+    each a scalar or one value per joint."""
 
-    Each per-joint field takes a scalar or one value per joint.
-    """
-
-    n: int  # number of joints
     kp_ratio: np.ndarray | float = field(default=KP_RATIO,
                                          metadata={"search": Search(0.03, 30.0)})
     # 1, K_p = kp_ratio · K
     zeta: np.ndarray | float = field(default=ZETA, metadata={"search": Search(0.2, 5.0)})
     # 1, K_d = 2 ζ sqrt(K_s (M_ii(q_d) + J))
 
-    def __post_init__(self) -> None:
-        if not (isinstance(self.n, int) and self.n >= 1):
-            raise ValueError(f"n: expected an integer >= 1, got {self.n!r}")
-        object.__setattr__(self, "kp_ratio", positive_per_joint(self.kp_ratio, self.n,
-                                                                "kp_ratio"))
-        object.__setattr__(self, "zeta", positive_per_joint(self.zeta, self.n, "zeta"))
-
-
-class State(NamedTuple):
-    """The law is static: no internal state."""
-
 
 @kernel
-def pd_gravity_law_k(y, q_d, c, kp_ratio, zeta):
-    """The law on arrays (see `pd_gravity_law`).
+def pd_gravity_law_k(y, ref, lower, upper, d_lower, d_upper, table, params, state):
+    """u = K_p(θ_d - θ) - K_d θ̇ + G(q_d), θ_d = q_d + K⁻¹G(q_d), on arrays (`fjmj.controllers.law`).
 
-    Args: y (4n,); q_d (n,); c the chain's `ChainArrays`; kp_ratio, zeta (n,).
+    params = (c the chain's `ChainArrays`, kp_ratio (n,), zeta (n,)); no state, no table; only
+    x_d = ref[0] is used (the law ignores the constraints).
 
     Returns:
-        u (n,) and the diagnostics (theta_d, u_gravity, kp, kd), each (n,), in the order of
-        DIAGNOSTIC_SHAPES.
+        u (n,) N·m and the diagnostics theta_d rad, u_gravity N·m, kp N·m/rad, kd N·m·s/rad,
+        each (n,), in the order of DIAGNOSTICS.
     """
+    c, kp_ratio, zeta = params
+    q_d = ref[0]
     n = q_d.shape[0]
     theta = y[2 * n : 3 * n]
     dtheta = y[3 * n :]
@@ -117,69 +102,15 @@ def pd_gravity_law_k(y, q_d, c, kp_ratio, zeta):
     return u, (theta_d, g_d, kp, kd)
 
 
-def pd_gravity_law(
-    t: float,
-    y: np.ndarray,
-    ref: np.ndarray,
-    bounds: Bounds,
-    state: State,
-    gains: Gains,
-    model: dyn.ChainModel,
-    dt: float,
-) -> tuple[np.ndarray, State, dict[str, np.ndarray]]:
-    """u = K_p(θ_d - θ) - K_d θ̇ + G(q_d), θ_d = q_d + K⁻¹G(q_d) (`pd_gravity_law_k`).
-
-    Args:
-        t: s, time (unused: the law is static).
-        y: (4n,) measured state (q, q̇, θ, θ̇).
-        ref: (5, n) x_d and its derivatives (only x_d is used).
-        bounds: constraint bounds (unused: this law ignores the constraints).
-        state: the empty state.
-        gains: kp_ratio, zeta.
-        model: the analytic chain (G, M, K, J).
-        dt: s, control period (unused).
-
-    Returns:
-        u (n,) N·m; the (empty) next state; diagnostics theta_d (n,) rad, u_gravity (n,) N·m,
-        kp (n,) N·m/rad and kd (n,) N·m·s/rad.
-    """
-    u, diag = pd_gravity_law_k(np.asarray(y, dtype=np.float64), ref[0], model.arrays,
-                               gains.kp_ratio, gains.zeta)
-    return u, state, dict(zip(DIAGNOSTIC_SHAPES, diag, strict=True))
+def _params(gains: Gains, model: dyn.ChainModel, dt: float) -> tuple:
+    return (model.arrays, gains.kp_ratio, gains.zeta)
 
 
-@kernel
-def pd_gravity_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out,
-                      diag):
-    """`pd_gravity_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
-
-    params = (chain, kp_ratio, zeta); no state, no table. Returns the diagnostic width written.
-    """
-    c, kp_ratio, zeta = params
-    u, d = pd_gravity_law_k(y, ref[0], c, kp_ratio, zeta)
-    u_out[:] = u
-    o = put_k(diag, 0, d[0])
-    o = put_k(diag, o, d[1])
-    o = put_k(diag, o, d[2])
-    return put_k(diag, o, d[3])
-
-
-def compiled(controller: LawController, t: np.ndarray, dt: float):
-    """The compiled path (`engine.CompiledLaw`); the law is static, so it has no state."""
-    from fjmj.engine import CompiledLaw
-
-    g = controller.gains
-    return CompiledLaw(name="the pd_gravity law", step=pd_gravity_step_k,
-                       params=(controller.model.arrays, g.kp_ratio, g.zeta), state=(),
-                       table=np.zeros((len(t), 0)))
-
-
-DIAGNOSTIC_SHAPES = {"theta_d": (), "u_gravity": (), "kp": (), "kd": ()}
-DIAGNOSTIC_UNITS = {
-    "theta_d": ("rad",),  # rotor set point θ_d = q_d + K⁻¹G(q_d)
-    "u_gravity": ("N·m",),  # G(q_d)
-    "kp": ("N·m/rad",),  # K_p
-    "kd": ("N·m·s/rad",),  # K_d
+DIAGNOSTICS = {
+    "theta_d": Diagnostic((), ("rad",)),  # rotor set point θ_d = q_d + K⁻¹G(q_d)
+    "u_gravity": Diagnostic((), ("N·m",)),  # G(q_d)
+    "kp": Diagnostic((), ("N·m/rad",)),  # K_p
+    "kd": Diagnostic((), ("N·m·s/rad",)),  # K_d
 }
 
 SUMMARY = "motor-side PD with gravity compensation at the set point (Tomei 1991)"
@@ -203,13 +134,5 @@ def tomei_condition(gains: Gains, model: dyn.ChainModel) -> tuple[float, float]:
     return lam, float(np.linalg.norm(bound, 2))
 
 
-def _initial(t: float, y: np.ndarray, ref: np.ndarray, bounds: Bounds, gains: Gains,
-             model: dyn.ChainModel):
-    """The law's state at the first sample."""
-    return State()
-
-
-def make(params, model: dyn.ChainModel, gains: Gains) -> LawController:
-    """The registry's factory: the pure law with its state (the law needs only the model)."""
-    return LawController("pd_gravity", pd_gravity_law, _initial, DIAGNOSTIC_SHAPES,
-                         DIAGNOSTIC_UNITS, gains, model, compiled=compiled)
+LAW = Law(kind="pd_gravity", summary=SUMMARY, gains=Gains, kernel=pd_gravity_law_k,
+          diagnostics=DIAGNOSTICS, params=_params)

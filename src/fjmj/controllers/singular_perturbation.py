@@ -33,24 +33,20 @@ inertia J on a spring K against a locked link. The slow bandwidth must stay well
 lowest fast (joint) frequency, about sqrt(K/(J + M_ii)) … sqrt(K/J), for the time-scale
 separation to hold.
 
-The law is the kernel `singular_perturbation_law_k` (`fjmj.compiled`): the pure function
-`singular_perturbation_law` calls it uncompiled, and `singular_perturbation_step_k` is its form
-for the compiled loop; `make` wraps it for the runner.
+The law is the kernel `singular_perturbation_law_k`, declared as `LAW` (`fjmj.controllers.law`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
 from fjmj import dynamics as dyn
-from fjmj.compiled import kernel, put_k
-from fjmj.constraints import Bounds
-from fjmj.controllers.gains import positive_per_joint
-from fjmj.controllers.wrapper import LawController
-from fjmj.dynamics import coriolis_k, gravity_k, mass_matrix_k, matvec_k
+from fjmj.compiled import kernel
+from fjmj.controllers.gains import PerJointGains
+from fjmj.controllers.law import Diagnostic, Law
+from fjmj.dynamics import chain_terms_k, matvec_k
 from fjmj.search import Search
 
 #: Defaults chosen by the grid protocol of docs/defaults.md on scenarios/tuning/.
@@ -60,13 +56,10 @@ ZETA_FAST = 1.0  # 1, ζ_f of the fast (spring) mode (docs/defaults.md)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class Gains:
-    """Arm-independent gains of the composite law (scaled to the arm by the module's rule).
+class Gains(PerJointGains):
+    """Arm-independent gains of the composite law (scaled to the arm by the module's rule),
+    each a scalar or one value per joint."""
 
-    Each per-joint field takes a scalar or one value per joint.
-    """
-
-    n: int  # number of joints
     bandwidth: np.ndarray | float = field(default=BANDWIDTH,
                                           metadata={"search": Search(0.3, 60.0)})
     # rad/s, slow-loop natural frequency ω
@@ -76,34 +69,21 @@ class Gains:
                                           metadata={"search": Search(0.05, 5.0)})
     # 1, K_f = 2 ζ_f sqrt(K J)
 
-    def __post_init__(self) -> None:
-        if not (isinstance(self.n, int) and self.n >= 1):
-            raise ValueError(f"n: expected an integer >= 1, got {self.n!r}")
-        for name in ("bandwidth", "zeta", "zeta_fast"):
-            object.__setattr__(self, name, positive_per_joint(getattr(self, name), self.n, name))
-
-
-class State(NamedTuple):
-    """The law is static: no internal state."""
-
 
 @kernel
-def singular_perturbation_law_k(y, ref, c, bandwidth, zeta, zeta_fast):
-    """The law on arrays (see `singular_perturbation_law`).
+def singular_perturbation_law_k(y, ref, lower, upper, d_lower, d_upper, table, params, state):
+    """u = u_s + u_f: rigid computed torque on (M + J) plus K_f (q̇ - θ̇), on arrays
+    (`fjmj.controllers.law`).
 
-    Args: y (4n,); ref (5, n); c the chain's `ChainArrays`; bandwidth, zeta, zeta_fast (n,).
+    params = (c the chain's `ChainArrays`, bandwidth, zeta, zeta_fast (n,)); no state, no
+    table; x_d, ẋ_d, ẍ_d are used (the law ignores the constraints).
 
     Returns:
-        u (n,) and the diagnostics (u_slow, u_fast, ddq_cmd), each (n,), in the order of
-        DIAGNOSTIC_SHAPES.
+        u (n,) N·m and the diagnostics u_slow, u_fast (n,) N·m and ddq_cmd (n,) rad/s², the
+        commanded rigid acceleration, in the order of DIAGNOSTICS.
     """
-    n = ref.shape[-1]
-    q = y[:n]
-    dq = y[n : 2 * n]
-    dtheta = y[3 * n :]
-    M = mass_matrix_k(c, q)
-    C = coriolis_k(c, q, dq)
-    G = gravity_k(c, q)
+    c, bandwidth, zeta, zeta_fast = params
+    q, dq, _, dtheta, M, C, G = chain_terms_k(c, y)
     e = q - ref[0]
     de = dq - ref[1]
     w = bandwidth
@@ -115,82 +95,19 @@ def singular_perturbation_law_k(y, ref, c, bandwidth, zeta, zeta_fast):
     return u_slow + u_fast, (u_slow, u_fast, ddq_cmd)
 
 
-def singular_perturbation_law(
-    t: float,
-    y: np.ndarray,
-    ref: np.ndarray,
-    bounds: Bounds,
-    state: State,
-    gains: Gains,
-    model: dyn.ChainModel,
-    dt: float,
-) -> tuple[np.ndarray, State, dict[str, np.ndarray]]:
-    """u = u_s + u_f: rigid computed torque on (M + J) plus K_f (q̇ - θ̇)
-    (`singular_perturbation_law_k`).
-
-    Args:
-        t: s, time (unused: the law is static).
-        y: (4n,) measured state (q, q̇, θ, θ̇).
-        ref: (5, n) x_d and its derivatives (x_d, ẋ_d, ẍ_d are used).
-        bounds: constraint bounds (unused: this law ignores the constraints).
-        state: the empty state.
-        gains: bandwidth, zeta, zeta_fast.
-        model: the analytic chain (M, C, G, K, J, B, link damping).
-        dt: s, control period (unused).
-
-    Returns:
-        u (n,) N·m; the (empty) next state; diagnostics u_slow, u_fast (n,) N·m and
-        ddq_cmd (n,) rad/s², the commanded rigid acceleration.
-    """
-    u, diag = singular_perturbation_law_k(np.asarray(y, dtype=np.float64), ref, model.arrays,
-                                          gains.bandwidth, gains.zeta, gains.zeta_fast)
-    return u, state, dict(zip(DIAGNOSTIC_SHAPES, diag, strict=True))
+def _params(gains: Gains, model: dyn.ChainModel, dt: float) -> tuple:
+    return (model.arrays, gains.bandwidth, gains.zeta, gains.zeta_fast)
 
 
-@kernel
-def singular_perturbation_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params,
-                                 state, u_out, diag):
-    """`singular_perturbation_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
-
-    params = (chain, bandwidth, zeta, zeta_fast); no state, no table. Returns the diagnostic
-    width written.
-    """
-    c, bandwidth, zeta, zeta_fast = params
-    u, d = singular_perturbation_law_k(y, ref, c, bandwidth, zeta, zeta_fast)
-    u_out[:] = u
-    o = put_k(diag, 0, d[0])
-    o = put_k(diag, o, d[1])
-    return put_k(diag, o, d[2])
-
-
-def compiled(controller: LawController, t: np.ndarray, dt: float):
-    """The compiled path (`engine.CompiledLaw`); the law is static, so it has no state."""
-    from fjmj.engine import CompiledLaw
-
-    g = controller.gains
-    return CompiledLaw(name="the singular_perturbation law", step=singular_perturbation_step_k,
-                       params=(controller.model.arrays, g.bandwidth, g.zeta, g.zeta_fast),
-                       state=(), table=np.zeros((len(t), 0)))
-
-
-DIAGNOSTIC_SHAPES = {"u_slow": (), "u_fast": (), "ddq_cmd": ()}
-DIAGNOSTIC_UNITS = {
-    "u_slow": ("N·m",),  # rigid computed torque u_s
-    "u_fast": ("N·m",),  # fast damping u_f = K_f (q̇ - θ̇)
-    "ddq_cmd": ("rad/s²",),  # q̈_d - 2ζω ė - ω² e
+DIAGNOSTICS = {
+    "u_slow": Diagnostic((), ("N·m",)),  # rigid computed torque u_s
+    "u_fast": Diagnostic((), ("N·m",)),  # fast damping u_f = K_f (q̇ - θ̇)
+    "ddq_cmd": Diagnostic((), ("rad/s²",)),  # q̈_d - 2ζω ė - ω² e
 }
 
 SUMMARY = ("composite singular-perturbation control: rigid computed torque plus fast spring "
            "damping (Spong 1987)")
 
 
-def _initial(t: float, y: np.ndarray, ref: np.ndarray, bounds: Bounds, gains: Gains,
-             model: dyn.ChainModel):
-    """The law's state at the first sample."""
-    return State()
-
-
-def make(params, model: dyn.ChainModel, gains: Gains) -> LawController:
-    """The registry's factory: the pure law with its state (the law needs only the model)."""
-    return LawController("singular_perturbation", singular_perturbation_law, _initial,
-                         DIAGNOSTIC_SHAPES, DIAGNOSTIC_UNITS, gains, model, compiled=compiled)
+LAW = Law(kind="singular_perturbation", summary=SUMMARY, gains=Gains,
+          kernel=singular_perturbation_law_k, diagnostics=DIAGNOSTICS, params=_params)
