@@ -20,6 +20,13 @@ Every variant runs in this one process, interleaved, `--reps` times; the medians
   two variants ran one after the other, so a change of the shared machine's speed between
   repetitions cancels); the ratios of the variants' medians are printed beside them
   (``ratio_of_medians`` in the JSON).
+* c_ratio: `mujoco.rollout` with one thread over the paper scenario's compiled run with full
+  recording, per step, both as marginal rates: the time of a run of --duration minus that of
+  a run of a fifth of it, over the steps between (which cancels the start-up, opening the
+  recording and the fixed part of closing it, for both). Target >= 0.8: the closed loop with
+  full recording within 1.25x of MuJoCo's own C loop.
+* n7_c_ratio: `mujoco.rollout` with one thread, per step, on the 7-link arm's model, over the
+  recorded 7-link run's loop time per executed step. Target >= 0.7.
 * sweep_ratio: `mujoco.rollout` with 2 threads stepping the 256 sampled models of the sweep
   open loop (zero ctrl) for the whole duration, over `fjmj sweep` of the same 256 variants
   (``--sample`` over K and J, each run's seed from its child; compiled, no recording,
@@ -52,8 +59,8 @@ from fjmj.recording.session import record_scenario
 from fjmj.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-TARGETS = {"single_run_ratio": (">=", 0.5), "recording_ratio": ("<=", 1.25),
-           "sweep_ratio": (">=", 0.5)}
+TARGETS = {"single_run_ratio": (">=", 0.5), "recording_ratio": ("<=", 1.10),
+           "sweep_ratio": (">=", 0.8), "c_ratio": (">=", 0.8), "n7_c_ratio": (">=", 0.7)}
 #: The sweep of the sweep target: K and J of each joint scaled by a factor in [0.8, 1.2].
 SWEEP_SAMPLES = ("robot.stiffness=scale(0.8,1.2)", "robot.rotor_inertia=scale(0.8,1.2)")
 
@@ -91,6 +98,57 @@ def rollout_time(xmls: list[str], steps: int, threads: int = 2, batch: int = 32)
     return time.perf_counter() - start
 
 
+class Replay:
+    """MuJoCo's own loop on a run's inputs: `mujoco.rollout` with one thread, fed the ctrl and
+    xfrc_applied that the closed loop wrote at every step (so that it does the same physics:
+    the disturbance's wrenches included), from the run's initial state."""
+
+    def __init__(self, scen) -> None:
+        from fjmj.disturbances import joint_couple_wrenches, tip_wrenches
+        from fjmj.kinematics import tip_forces_torque_k, tip_levers_k
+
+        run = scen.simulate(engine="compiled")
+        plant = scen.build_plant()
+        m = self.model = plant.model
+        steps = self.steps = run.n_samples
+        ctrl = np.zeros((steps, m.nu))
+        ctrl[:, plant.actuators] = run["u"]
+        xfrc = np.zeros((steps, m.nbody, 6))
+        tip = bool(np.any(run["f_tip"]))
+        for k in range(steps):
+            # the joint couples of the disturbance signal (d without the tip force's J^T F)
+            q = run["x"][k, :plant.n]
+            signal = run["d"][k] - (tip_forces_torque_k(plant.chain, q, run["f_tip"][k])
+                                    if tip else 0.0)
+            joint_couple_wrenches(signal, plant.axes, plant.link_bodies, plant.parent_bodies,
+                                  xfrc[k])
+            if tip:
+                tip_wrenches(run["f_tip"][k], tip_levers_k(plant.chain, q),
+                             plant.link_bodies, xfrc[k])
+        self.control = np.concatenate([ctrl, xfrc.reshape(steps, -1)], axis=1)[None]
+        self.spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+        self.data = mujoco.MjData(m)
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.state0 = np.empty(mujoco.mj_stateSize(m, full))
+        mujoco.mj_getState(m, self.data, self.state0, full)
+        self.buffer = np.empty((1, steps, self.state0.size))
+        self.time(steps)
+        qpos = self.buffer[0, :-1, 1:1 + m.nq]  # state after step k = the run's x at k + 1
+        link = np.abs(qpos[:, plant.link_qpos] - run["x"][1:, :plant.n]).max(initial=0.0)
+        self.note = (f"mujoco.rollout, 1 thread, the run's ctrl and xfrc replayed: its link "
+                     f"angles differ from the run's by at most {link:.3g} rad")
+
+    def time(self, steps: int) -> float:
+        """Wall time of the first `steps` steps, s."""
+        from mujoco import rollout
+
+        start = time.perf_counter()
+        rollout.rollout(self.model, [self.data], self.state0[None],
+                        self.control[:, :steps], control_spec=self.spec, nstep=steps,
+                        state=self.buffer[:, :steps])
+        return time.perf_counter() - start
+
+
 def sweep_variants(path: Path, runs: int, duration: float):
     """The sweep spec and the MJCF of each of its variants."""
     from fjmj.sweep import make_spec
@@ -114,9 +172,12 @@ def main() -> int:
     args = parser.parse_args()
     overrides = [f"run.duration={args.duration}"]
     paper = load_scenario(str(ROOT / "scenarios" / "paper_2link.toml"), overrides=overrides)
+    short = load_scenario(str(ROOT / "scenarios" / "paper_2link.toml"),
+                          overrides=[f"run.duration={args.duration / 5}"])
     arm7 = load_scenario(str(ROOT / "scenarios" / "suite" / "arm7.toml"),
                          overrides=[*overrides, 'controller.kind="paper"'])
     steps = {s.name: round(s.run.duration / s.plant.timestep) for s in (paper, arm7)}
+    short_steps = round(short.run.duration / short.plant.timestep)
     xml = {s.name: s.mjcf_xml() for s in (paper, arm7)}
     times: dict[str, list[float]] = {}
     status: dict[str, str] = {}
@@ -152,7 +213,15 @@ def main() -> int:
             "bare_n7": lambda: bare_loop(xml[arm7.name], steps[arm7.name]),
             "n7_compiled_recorded": lambda: recorded(arm7, "compiled", "n7_compiled_recorded"),
             "n7_compiled_plain": lambda: plain(arm7, "compiled", "n7_compiled_plain"),
+            "rollout_paper": lambda: replay[paper.name].time(steps[paper.name]),
+            "rollout_paper_short": lambda: replay[paper.name].time(short_steps),
+            "compiled_recorded_short": lambda: recorded(short, "compiled",
+                                                        "compiled_recorded_short"),
+            "rollout_n7": lambda: replay[arm7.name].time(replay[arm7.name].steps),
         }
+        replay = {s.name: Replay(s) for s in (paper, arm7)}
+        status["rollout_paper"] = status["rollout_paper_short"] = replay[paper.name].note
+        status["rollout_n7"] = replay[arm7.name].note
         compile_start = time.perf_counter()
         for name in ("compiled_plain", "n7_compiled_recorded"):
             variants[name]()  # compiles (or loads) the loops; not timed
@@ -190,8 +259,10 @@ def main() -> int:
     # µs per step actually run: the bare loops over their whole grid; each closed loop over
     # the steps it ran (its total time for the paper runs, which complete; the loop time for
     # n7, whose run can stop early).
-    per_step = {k: 1e6 * v / steps[arm7.name if "n7" in k else paper.name]
+    per_step = {k: 1e6 * v / (short_steps if k.endswith("_short") else
+                              steps[arm7.name if "n7" in k else paper.name])
                 for k, v in med.items()}
+    per_step["rollout_n7"] = 1e6 * med["rollout_n7"] / replay[arm7.name].steps
     for k in ("rollout_2_threads", "sweep_jobs_2"):  # per step of one run, both threads
         if k in med:
             per_step[k] = 1e6 * med[k] / (steps[paper.name] * args.sweep_runs)
@@ -202,6 +273,13 @@ def main() -> int:
         other, so a change of the machine's speed between repetitions cancels)."""
         return statistics.median(a / b for a, b in zip(times[num], times[den], strict=True))
 
+    def marginal(name: str) -> list[float]:
+        """s per step between the short and the full run, each repetition."""
+        return [(a - b) / (steps[paper.name] - short_steps) for a, b in
+                zip(times[name], times[f"{name}_short"], strict=True)]
+
+    marginal_us = {k: 1e6 * statistics.median(marginal(k))
+                   for k in ("rollout_paper", "compiled_recorded")}
     out = {
         "duration": args.duration,
         "reps": args.reps,
@@ -215,6 +293,10 @@ def main() -> int:
         "n7_ratio": per_step["bare_n7"] / per_step["n7_compiled_recorded"],
         "n7_plain_ratio": per_step["bare_n7"] / per_step["n7_compiled_plain"],
         "recording_ratio": paired("compiled_recorded", "compiled_plain"),
+        "marginal_us_per_step": marginal_us,
+        "c_ratio": statistics.median(a / b for a, b in zip(
+            marginal("rollout_paper"), marginal("compiled_recorded"), strict=True)),
+        "n7_c_ratio": per_step["rollout_n7"] / per_step["n7_compiled_recorded"],
         "sweep_ratio": (paired("rollout_2_threads", "sweep_jobs_2")
                         if "sweep_jobs_2" in med else None),
         # The same ratios from the medians of each variant (the estimator before 2026-12-13).
@@ -237,8 +319,10 @@ def main() -> int:
             print(f"{k:<22} {med[k]:>10.3f} {out['us_per_step'][k]:>10.2f}  "
                   f"{status.get(k, 'bare mj_step loop')}")
         print("(n7_*: µs/step is the run's loop time over the steps it ran)")
+        print("marginal µs/step (full run minus a fifth of it): " + ", ".join(
+            f"{k} {v:.2f}" for k, v in marginal_us.items()))
         for k in ("single_run_ratio", "numpy_ratio", "n7_ratio", "n7_plain_ratio",
-                  "recording_ratio", "sweep_ratio"):
+                  "recording_ratio", "c_ratio", "n7_c_ratio", "sweep_ratio"):
             if out[k] is None:
                 continue
             rule = out["targets"].get(k)
