@@ -355,7 +355,7 @@ def test_record_episode_writes_what_fjmj_view_and_plot_open(tmp_path):
     env.close()
     assert env.written == [tmp_path / "rec" / "episode-000000", tmp_path / "rec" / "episode-000001"]
     first = tmp_path / "rec" / "episode-000000"
-    assert sorted(p.name for p in first.iterdir()) == ["run.mcap", "run.rrd"]
+    assert sorted(p.name for p in first.iterdir()) == ["run.mcap", "run.rrd", "summary.json"]
     rec = load(first / "run.mcap")
     assert rec.complete and rec.result.status == "completed" and rec.result.n_samples == 500
     assert sorted(rec.result.arrays) == sorted(want.arrays)

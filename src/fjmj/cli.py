@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import signal
@@ -124,98 +123,46 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def run_to_dir(scen, out: Path, *, plant: str | None = None, show_progress: bool = True,
                engine: str | None = None) -> dict:
-    """Run a scenario; write run.mcap, run.rrd, summary.json and figures/*.png into `out`.
-
-    `out` is claimed first (`outdir.claim`): checked, locked against a second run into it,
-    and emptied of an earlier run's outputs; summary.json is written last, so a folder with
-    summary.json holds one complete run. A run stopped by SIGINT or SIGTERM (under
-    `interrupts.handled`) before its loop started writes nothing (`interrupts.Interrupted`
-    is raised); once it runs, it is finished as ``interrupted``.
-
-    summary.json says which engine ran and its timings (s): compile (the compiled loop's
-    first compile or cache load, outside the loop; compile_source says which: "compiled",
-    "cache" or "memory", null on the numpy path), loop (the closed loop, with the
-    recorder's per-block work: handing each block to the writer process, or writing it),
-    recording (that work plus finishing the MCAP and the .rrd after the loop), figures and
-    total.
+    """`pipeline.run` into the claimed folder `out` with a progress bar and its timings;
+    summary.json's content.
 
     Raises:
         outdir.OutputError: `out` cannot be used (see `outdir.claim`).
         interrupts.Interrupted: a signal before the loop started.
     """
-    from fjmj import figure_process
-
-    # Forked first (a small process yet): it imports matplotlib on the other core while this
-    # one starts the run.
-    with figure_process.started("figures" in scen.record.outputs) as drawer:
-        return _run_to_dir(scen, out, plant=plant, show_progress=show_progress, engine=engine,
-                           drawer=drawer)
-
-
-def _run_to_dir(scen, out: Path, *, plant, show_progress: bool, engine, drawer) -> dict:
-    """`run_to_dir`, its figures drawn by `drawer` (a `figure_process.FigureProcess`)."""
-    import time
-
     from tqdm import tqdm
 
-    from fjmj import deps, interrupts, metrics, outdir
+    from fjmj import deps, pipeline
     from fjmj.errors import check_name_length
-    from fjmj.recording.session import record_scenario
-    from fjmj.summary import run_summary, write_json
 
     check_name_length(out, "--out")
     _warn("run", deps.other_mujoco(Path(out) / "summary.json", f"the earlier run in {out}"))
-    existed = Path(out).exists()
-    with outdir.claim(out) as folder:
-        try:
-            bar = tqdm(total=scen.run.duration, unit="sim s", disable=not show_progress,
-                       bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s "
-                                  "[{elapsed}<{remaining}, {postfix}]")
-            state = {"last": 0.0}
+    bars: list = []  # the bar, made at the run's first progress (after the folder's claim)
+    state = {"last": 0.0}
 
-            def progress(t: float) -> None:
-                bar.update(t - state["last"])
-                state["last"] = t
-                elapsed = bar.format_dict["elapsed"] or 1e-9
-                bar.set_postfix_str(f"RTF {t / elapsed:.2f}x")
+    def bar():
+        if not bars:
+            bars.append(tqdm(total=scen.run.duration, unit="sim s", disable=not show_progress,
+                             bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s "
+                                        "[{elapsed}<{remaining}, {postfix}]"))
+        return bars[0]
 
-            def notify(message: str) -> None:
-                if show_progress:
-                    bar.write(message, file=sys.stderr)
+    def progress(t: float) -> None:
+        bar().update(t - state["last"])
+        state["last"] = t
+        elapsed = bar().format_dict["elapsed"] or 1e-9
+        bar().set_postfix_str(f"RTF {t / elapsed:.2f}x")
 
-            began = time.perf_counter()
-            try:
-                recorded = record_scenario(scen, folder, plant=plant, progress=progress,
-                                           engine=engine, notify=notify)
-            finally:
-                bar.close()
-        except (interrupts.Interrupted, UserError):  # the loop never ran: nothing is kept
-            outdir.clear(folder)
-            if not existed:
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
-            raise
-        result = recorded.result
-        met = metrics.of_run(scen, result)
-        figures = []
-        figures_start = time.perf_counter()
-        if "figures" in scen.record.outputs:
-            figures = drawer.draw(result, folder / "figures", title=scen.name)
-        figures_time = time.perf_counter() - figures_start
-        outputs = {
-            "mcap": recorded.mcap.name if recorded.mcap else None,
-            "rrd": recorded.rrd.name if recorded.rrd else None,
-            "figures": [f"figures/{p.name}" for p in figures],
-        }
-        timings = {"compile": result.compile_time, "compile_source": result.compile_source,
-                   "loop": result.wall_time,
-                   "recording": recorded.block_time + recorded.record_time,
-                   "recording_close": recorded.record_time, "figures": figures_time,
-                   "total": time.perf_counter() - began}
-        data = run_summary(scen, result, met, versions=deps.versions(), outputs=outputs,
-                           timings=timings)
-        write_json(folder / "summary.json", data)
-    return data
+    def notify(message: str) -> None:
+        if show_progress:
+            bar().write(message, file=sys.stderr)
+
+    try:
+        return pipeline.run(scen, out, plant=plant, engine=engine, progress=progress,
+                            notify=notify, claim=True, timings=True).summary
+    finally:
+        for made in bars:
+            made.close()
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -7,8 +7,6 @@ from pathlib import Path
 import gymnasium
 
 from fjmj.envs.core import EnvCore, EnvError
-from fjmj.recording import columns, rerun_writer, session
-from fjmj.recording.mcap_writer import McapRecorder
 
 #: What an episode can be written as (the recordings of `fjmj run`).
 OUTPUTS = ("mcap", "rrd")
@@ -115,27 +113,11 @@ def write_episode(core: EnvCore, out: Path, *, outputs: tuple[str, ...], policy:
 
 def _write_episode(core: EnvCore, out: Path, *, outputs: tuple[str, ...], policy: str,
                    episode: int) -> None:
-    scen, result = core.episode_scenario, core.result()
-    out.mkdir(parents=True, exist_ok=True)
-    if "mcap" in outputs:
-        meta = session.metadata(scen, plant=core.plant_kind)
-        meta["fjmj.run"]["controller"] = policy
-        meta["fjmj.env"] = {"episode": str(episode), "seed": str(scen.run.seed),
+    from fjmj import pipeline
+
+    records = {"fjmj.run": {"controller": policy},
+               "fjmj.env": {"episode": str(episode), "seed": str(core.episode_scenario.run.seed),
                             "tracking_weight": repr(core.tracking_weight),
                             "control_weight": repr(core.control_weight),
-                            "normalize_actions": str(core.normalize).lower()}
-        recorder = McapRecorder(out / "run.mcap", params=scen.params,
-                                layout=columns.specs(result.arrays, scen.params.n),
-                                control_period=result.dt, display_rate=scen.record.display_rate,
-                                view_rate=scen.record.view_rate, metadata=meta)
-        block = max(1, round(1.0 / result.dt))  # one simulated second, as `fjmj run`
-        try:
-            for start in range(0, result.n_samples, block):
-                recorder.write_block(result.arrays, start, min(result.n_samples, start + block))
-        except BaseException:
-            recorder.abort()
-            raise
-        recorder.close(session.result_metadata(result))
-    if "rrd" in outputs:
-        rerun_writer.write_rrd(result, scen.params, out / "run.rrd", name=scen.name,
-                               scenario_text=scen.text, view_rate=scen.record.view_rate)
+                            "normalize_actions": str(core.normalize).lower()}}
+    pipeline.write(core.episode_scenario, core.result(), out, outputs=outputs, records=records)

@@ -147,3 +147,35 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
                                      scenario_text=scen.text, view_rate=scen.record.view_rate)
     return RecordedRun(result=result, mcap=mcap, rrd=rrd,
                        record_time=time.perf_counter() - start, block_time=block_time)
+
+
+def write_recordings(scen, result: RunResult, out: Path, *, outputs: tuple[str, ...],
+                     records: dict[str, dict[str, str]] | None = None) -> dict:
+    """Write the recordings among `outputs` ("mcap", "rrd"; others are left to the caller)
+    of a finished run of `scen` from its arrays, in this process, as `record_scenario` writes
+    them; `records` adds to the MCAP's metadata records (record name -> its entries). Returns the
+    names written: {"mcap": "run.mcap" or None, "rrd": "run.rrd" or None}."""
+    files: dict = {"mcap": None, "rrd": None}
+    if "mcap" in outputs:
+        meta = metadata(scen, plant=result.plant)
+        for record, entries in (records or {}).items():
+            meta.setdefault(record, {}).update(entries)
+        recorder = McapRecorder(out / "run.mcap", params=scen.params,
+                                layout=columns.specs(result.arrays, scen.params.n),
+                                control_period=result.dt, display_rate=scen.record.display_rate,
+                                view_rate=scen.record.view_rate, metadata=meta)
+        block = max(1, round(1.0 / result.dt))  # one simulated second, as `record_scenario`
+        try:
+            for start in range(0, result.n_samples, block):
+                recorder.write_block(result.arrays, start, min(result.n_samples, start + block))
+        except BaseException:
+            recorder.abort()
+            raise
+        files["mcap"] = recorder.close(result_metadata(result)).name
+    if "rrd" in outputs:
+        from fjmj.recording import rerun_writer  # rerun-sdk costs ~0.5 s to import
+
+        files["rrd"] = rerun_writer.write_rrd(result, scen.params, out / "run.rrd",
+                                              name=scen.name, scenario_text=scen.text,
+                                              view_rate=scen.record.view_rate).name
+    return files

@@ -21,7 +21,6 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
 
 from fjmj.errors import UserError
 from fjmj.interrupts import held
@@ -112,8 +111,7 @@ def run_one(job: RunJob, *, hooks: bool = True) -> dict:
     Raises:
         KeyboardInterrupt: when the run was interrupted (it has no row then).
     """
-    from fjmj import metrics
-    from fjmj.runner import Status
+    from fjmj import pipeline
 
     if hooks and job.kill_marker is not None:
         _kill_once(job.kill_marker)
@@ -122,13 +120,9 @@ def run_one(job: RunJob, *, hooks: bool = True) -> dict:
     except UserError as exc:
         return make_row(job, status=INVALID, message=str(exc))
     try:
-        result = _simulate(scen, job)
-        if result.status == Status.INTERRUPTED:
-            raise KeyboardInterrupt
-        met = metrics.of_run(scen, result)
-        if job.out is not None:
-            _write_folder(scen, result, met, job)
-        met = met.as_dict()
+        finished = pipeline.run(scen, job.out, outputs=("mcap", "rrd") if job.record else (),
+                                trace=job.trace, finish_interrupted=False)
+        result, met = finished.result, finished.metrics.as_dict()
     except Exception as exc:  # a sampled variant that breaks a law is a row, not a crash
         text = " ".join(str(exc).split())
         return make_row(job, status=ERROR, message=f"{type(exc).__name__}: {text}",
@@ -139,39 +133,6 @@ def run_one(job: RunJob, *, hooks: bool = True) -> dict:
                    steps=result.n_samples, seed=scen.run.seed, metrics=met)
     row["engine"] = result.engine
     return row
-
-
-def _simulate(scen, job: RunJob):
-    """The run, recorded into the job's folder when it asks for it."""
-    if job.record and job.out is not None:
-        from fjmj.recording.session import record_scenario
-
-        return record_scenario(scen, Path(job.out), outputs=("mcap", "rrd")).result
-    return scen.simulate()
-
-
-#: Every TRACE_STRIDE-th control step goes into trace.npz (the leaderboard's figures).
-TRACE_STRIDE = 10
-
-
-def _write_folder(scen, result, met, job: RunJob) -> None:
-    """summary.json (and trace.npz with `RunJob.trace`) in the job's folder."""
-    import numpy as np
-
-    from fjmj.deps import versions
-    from fjmj.summary import atomic, run_summary, write_json
-
-    out = Path(job.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "summary.json", run_summary(
-        scen, result, met, versions=versions(),
-        outputs={"mcap": "run.mcap" if job.record else None,
-                 "rrd": "run.rrd" if job.record else None, "figures": []}))
-    if job.trace:
-        n = scen.params.n
-        z1 = np.linalg.norm(result["x"][:, :n] - result["ref"][:, 0, :], axis=1)
-        with atomic(out / "trace.npz", suffix=".npz") as tmp:
-            np.savez(tmp, t=result["t"][::TRACE_STRIDE], z1=z1[::TRACE_STRIDE])
 
 
 def failed_row(job: RunJob, why: str) -> dict:

@@ -137,7 +137,7 @@ class RunJob:
         out: the run's folder, where the worker writes summary.json (and, with `record`,
             run.mcap and run.rrd, and with `trace`, trace.npz), or None.
         record: write the recording too.
-        trace: write trace.npz (t and ‖z1‖ every `fjmj.bench.TRACE_STRIDE` steps).
+        trace: write trace.npz (t and ‖z1‖ every `fjmj.pipeline.TRACE_STRIDE` steps).
     """
 
     index: int
