@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import mmap
-import multiprocessing as mp
 import os
 import pickle
 import sys
@@ -33,8 +32,8 @@ _OPEN: list[FigureProcess] = []  # started and not closed (stopped at exit, forg
 
 def available() -> bool:
     """Whether a drawing process can be forked here (Linux, not from a daemonic process)."""
-    return (sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
-            and hasattr(os, "memfd_create") and not mp.current_process().daemon)
+    return (sys.platform.startswith("linux") and forked.available()
+            and hasattr(os, "memfd_create"))
 
 
 def _pack(obj) -> tuple[int, int, list[int]]:

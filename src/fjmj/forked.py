@@ -1,5 +1,6 @@
 """A helper process forked from this one and reached through a pipe: the recording writer
-(`fjmj.recording.background`) and the figure drawer (`fjmj.figure_process`).
+(`fjmj.recording.background`), the figure drawer (`fjmj.figure_process`) and the second
+figure-drawing process of `fjmj.plots`.
 
 SIGINT and SIGTERM stay blocked across the fork until the child ignores them (the run's
 handler must never run there; a terminal's Ctrl-C reaches the whole process group), and are
@@ -15,6 +16,12 @@ import warnings
 from collections.abc import Callable
 
 SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
+def available() -> bool:
+    """Whether a process can be forked here (a start method "fork", and this process not a
+    daemonic one, which may not have children)."""
+    return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
 
 
 def _child(target: Callable, conn, parent_end) -> None:

@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from fjmj import forked
 from fjmj.errors import check_name_length
 from fjmj.recording.columns import PAPER_DIAGNOSTICS, diagnostic_series
 from fjmj.runner import RunResult, Status
@@ -293,18 +294,14 @@ def _save(fig, path: Path) -> None:
 
 def _fork_drawing(figs: dict, order: list[str], out: Path, workers: int | None,
                   queue: _Queue):
-    """A started forked process drawing figures from `queue`, or None (one worker, or no
-    fork here)."""
-    import multiprocessing as mp
-
+    """A started forked process drawing figures from `queue` (`forked.start`), or None (one
+    worker, or no fork here)."""
     if workers is None:
         workers = 2 if (os.cpu_count() or 1) >= 2 else 1
-    if workers < 2 or len(order) < 2 or "fork" not in mp.get_all_start_methods() \
-            or mp.current_process().daemon:
+    if workers < 2 or len(order) < 2 or not forked.available():
         return None
-    child = mp.get_context("fork").Process(target=_draw_quietly, args=(figs, order, out, queue),
-                                           name="fjmj-figures", daemon=True)
-    child.start()
+    child, conn = forked.start(lambda _: _draw_quietly(figs, order, out, queue), "fjmj-figures")
+    conn.close()  # it draws from the queue: nothing goes through the pipe
     return child
 
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import atexit
 import mmap
-import multiprocessing as mp
 import os
 import sys
 import threading
@@ -52,8 +51,8 @@ _ALLOWED: set[int] = set()  # in the writer: the CPUs it may use (`_cores`)
 
 def available() -> bool:
     """Whether a writer process can be forked here (Linux, not from a daemonic process)."""
-    return (sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
-            and hasattr(os, "memfd_create") and not mp.current_process().daemon)
+    return (sys.platform.startswith("linux") and forked.available()
+            and hasattr(os, "memfd_create"))
 
 
 @dataclass(frozen=True)
