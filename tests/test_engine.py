@@ -98,20 +98,23 @@ def test_dynamics_kernels_are_bit_identical(n):
 def test_paper_law_kernel_is_bit_identical(kind, n):
     rng = np.random.default_rng(n)
     p = random_params(rng, n)
-    c = dyn.ChainModel.from_params(p).arrays
     gains = paper.PaperGains(n=n, observer=observers.ObserverParams(
         kind=kind, gain=1.0 if kind == "paper" else 3.0))
     b = cons.ConstantBounds(n=n).evaluate(0.0)
-    obs = gains.observer
+    model = dyn.ChainModel.from_params(p)
+    twin = compiled.jit(paper.paper_law_k)
     for _ in range(3):
         x = 0.2 * random_state(rng, n)
-        args = (x, rng.normal(size=n) * 0.1, rng.normal(size=n) * 0.1, b.lower, b.upper,
-                b.d_lower, b.d_upper, 1.3, rng.normal(size=(3, n)) * 0.01, rng.normal(size=n),
-                gains.k, gains.r, gains.l, gains.omega, gains.lam, c, obs.code, obs.gain,
-                obs.decay(1e-3), 1e-3)
-        ref = paper.paper_law_k(*args)
-        got = compiled.jit(paper.paper_law_k)(*args)
-        for r, g in zip(ref, got, strict=True):
+        ref = rng.normal(size=(5, n)) * 0.1
+        state = (rng.normal(size=(3, n)) * 0.01, rng.normal(size=n))
+        params = paper.step_params(gains, model, 1e-3)
+        outs = []
+        for f in (paper.paper_law_k, twin):
+            copies = tuple(a.copy() for a in state)
+            u, diagnostics = f(x, ref, b.lower, b.upper, b.d_lower, b.d_upper, np.array([1.3]),
+                               params, copies)
+            outs.append((u, *diagnostics, *copies))
+        for r, g in zip(*outs, strict=True):
             np.testing.assert_array_equal(g, r)
 
 
@@ -121,7 +124,8 @@ def test_into_kernels_overwrite_dirty_buffers_as_their_returning_forms_return(n)
     buffers exactly the bits its returning form returns: no output relies on a fresh or
     zeroed array, which the compiled paper law's one workspace per run needs."""
     rng = np.random.default_rng(30 + n)
-    c = dyn.ChainModel.from_params(random_params(rng, n)).arrays
+    model = dyn.ChainModel.from_params(random_params(rng, n))
+    c = model.arrays
     obs = observers.ObserverParams(kind="exact", gain=3.0)
     b = cons.ConstantBounds(n=n).evaluate(0.0)
     gains = paper.PaperGains(n=n)
@@ -167,22 +171,19 @@ def test_into_kernels_overwrite_dirty_buffers_as_their_returning_forms_return(n)
                 f(*args, *outs)  # the same buffers again
                 got = outs[-1] if func is not paper.sdf_into_k else outs
                 np.testing.assert_array_equal(got, want, err_msg=func.__name__)
-        law_args = (x, rng.normal(size=n) * 0.1, rng.normal(size=n) * 0.1, b.lower, b.upper,
-                    b.d_lower, b.d_upper, 1.3, rng.normal(size=(3, n)) * 0.01,
-                    rng.normal(size=n), gains.k, gains.r, gains.l, gains.omega, gains.lam, c,
-                    obs.code, obs.gain, obs.decay(1e-3), 1e-3)
-        want = paper.paper_law_k(*law_args)
-        ws = paper.PaperWorkspace(*(np.full_like(a, np.nan) for a in paper.paper_workspace_k(n)))
-        for f in (paper.paper_law_into_k, compiled.jit(paper.paper_law_into_k)):
-            f(*law_args, ws)
-            f(*law_args, ws)
-            vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
-            got = (vec[paper.U], rows3[paper.GAMMA_NEXT], vec[paper.Z_NEXT],
-                   rows4[paper.S_ROW], rows4[paper.W_ROW], rows4[paper.ZETA],
-                   rows3[paper.ALPHA], rows3[paper.DGAMMA], rows3[paper.Y_ROW],
-                   vec[paper.D_HAT])
-            for g, w in zip(got, want, strict=True):
-                np.testing.assert_array_equal(g, w)
+        # The law's kernel into a NaN-filled workspace, twice, against a fresh one.
+        ref = rng.normal(size=(5, n)) * 0.1
+        state = (rng.normal(size=(3, n)) * 0.01, rng.normal(size=n))
+        law_args = (x, ref, b.lower, b.upper, b.d_lower, b.d_upper, np.array([1.3]))
+        params = paper.step_params(gains, model, 1e-3)
+        want_u, want = paper.paper_law_k(*law_args, params, tuple(a.copy() for a in state))
+        dirty_params = (*params[:9], *(np.full_like(a, np.nan) for a in params[9:]))
+        for f in (paper.paper_law_k, compiled.jit(paper.paper_law_k)):
+            for _ in range(2):  # the same buffers again
+                u, got = f(*law_args, dirty_params, tuple(a.copy() for a in state))
+                np.testing.assert_array_equal(u, want_u)
+                for g, w in zip(got, want, strict=True):
+                    np.testing.assert_array_equal(g, w)
 
 
 def test_twins_are_keyed_by_the_source_of_every_kernel_they_call():

@@ -74,11 +74,11 @@ def test_initial_filter_error_is_zero_and_law_is_pure():
     x = np.array([0.1, -0.2, 0.3, 0.1, 0.05, -0.1, 0.2, 0.0])
     ref = REF.derivatives(0.3)
     st = paper.initial_state(0.3, x, ref, bounds, gains, MODEL)
-    u1, nxt1, diag1 = paper.paper_law(0.3, x, ref, bounds, st, gains, MODEL, 1e-3)
+    u1, nxt1, diag1 = paper.LAW.evaluate(0.3, x, ref, bounds, st, gains, MODEL, 1e-3)
     np.testing.assert_allclose(diag1["y"], 0.0, atol=16 * EPS)
     np.testing.assert_array_equal(diag1["dgamma"], np.zeros((3, 2)))
     np.testing.assert_allclose(diag1["d_hat"], 0.0, atol=16 * EPS)
-    u2, nxt2, _ = paper.paper_law(0.3, x, ref, bounds, st, gains, MODEL, 1e-3)
+    u2, nxt2, _ = paper.LAW.evaluate(0.3, x, ref, bounds, st, gains, MODEL, 1e-3)
     np.testing.assert_array_equal(u1, u2)  # same inputs, same outputs
     np.testing.assert_array_equal(nxt1.gamma, nxt2.gamma)
     assert set(diag1) >= {"s", "w", "zeta", "alpha", "gamma", "dgamma", "y", "d_hat", "beta"}
@@ -89,7 +89,7 @@ def test_zero_error_at_rest_gives_zero_control():
     gains = paper.PaperGains(n=2, H=2.0)
     b = ConstantBounds(n=2).evaluate(0.0)
     st = paper.initial_state(0.0, np.zeros(8), REF.derivatives(0.0), b, gains, MODEL)
-    u, _, _ = paper.paper_law(0.0, np.zeros(8), REF.derivatives(0.0), b, st, gains, MODEL, 1e-3)
+    u, _, _ = paper.LAW.evaluate(0.0, np.zeros(8), REF.derivatives(0.0), b, st, gains, MODEL, 1e-3)
     np.testing.assert_array_equal(np.abs(u), np.zeros(2))
 
 

@@ -1,6 +1,6 @@
 """The packed paper law against its readable reference, eqs. (5)-(36) (`paper_reference`).
 
-`paper.paper_law` (the packed kernel `paper_law_packed_into_k`, run uncompiled) and its
+`paper.LAW.evaluate` (the packed kernel `paper_law_packed_into_k`, run uncompiled) and its
 compiled twin are compared with `paper_law_reference` at random states inside the
 constraints: u, the state at t + dt and every diagnostic, on the paper's 2-link arm and a
 3-link arm, with constant, shrinking and skewed bounds, for every observer kind.
@@ -174,40 +174,36 @@ def assert_close(args, got, want) -> None:
 @pytest.mark.parametrize(("arm", "bounds", "observer"), CASES)
 def test_packed_law_matches_the_reference(arm, bounds, observer):
     for args in draws(arm, bounds, observer):
-        assert_close(args, paper.paper_law(*args), paper_law_reference(*args))
+        assert_close(args, paper.LAW.evaluate(*args), paper_law_reference(*args))
 
 
 def kernel_args(args) -> tuple:
-    """The arguments of `paper.paper_law_k` for the law's arguments. The bounds F go in
-    read-only, their rates writable, as in tests/test_engine.py's kernel test, so that one
-    compiled (disk-cached) specialisation serves both."""
+    """The arguments of `paper.paper_law_k` for the law's arguments (the state copied: the
+    kernel advances it in place)."""
     t, x, ref, b, state, gains, model, dt = args
-    obs = gains.observer
-    lower, upper = np.array(b.lower), np.array(b.upper)
-    lower.setflags(write=False)
-    upper.setflags(write=False)
-    beta, _ = paper.scaling(gains, t)
-    return (x, ref[0], ref[1], lower, upper, np.array(b.d_lower), np.array(b.d_upper), beta,
-            state.gamma, state.z, gains.k, gains.r, gains.l, gains.omega, gains.lam,
-            model.arrays, obs.code, obs.gain, obs.decay(dt), dt)
+    return (x, ref, b.lower, b.upper, b.d_lower, b.d_upper, paper.LAW.rows(gains, [t])[0],
+            paper.step_params(gains, model, dt), (state.gamma.copy(), state.z.copy()))
 
 
 @pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
 @pytest.mark.parametrize(("arm", "observer"), list(itertools.product(ARMS, OBSERVERS)))
 def test_compiled_kernel_matches_the_reference(arm, observer):
     """The compiled twin of `paper_law_k` equals the uncompiled kernel bit for bit (as the
-    project states for every kernel) and so the reference within RTOL; 10 draws per bounds."""
+    project states for every kernel), its state too, and so the reference within RTOL; 10
+    draws per bounds."""
     twin = compiled.jit(paper.paper_law_k)
     for bounds in BOUNDS:
         for args in draws(arm, bounds, observer)[:10]:
-            kargs = kernel_args(args)
-            got = twin(*kargs)
-            for g, w in zip(got, paper.paper_law_k(*kargs), strict=True):
+            kargs, want_args = kernel_args(args), kernel_args(args)
+            u, diagnostics = twin(*kargs)
+            want_u, want_diagnostics = paper.paper_law_k(*want_args)
+            np.testing.assert_array_equal(u, want_u)
+            for g, w in zip((*diagnostics, *kargs[-1]), (*want_diagnostics, *want_args[-1]),
+                            strict=True):
                 np.testing.assert_array_equal(g, w)
-            u, gamma, z, s, w, zeta, alpha, dgamma, y, d_hat = got
-            state = args[4]
-            diag = {"s": s, "w": w, "zeta": zeta, "alpha": alpha, "gamma": state.gamma,
-                    "dgamma": dgamma, "y": y, "d_hat": d_hat, "z_obs": state.z,
-                    "beta": np.array(kargs[7])}
-            assert_close(args, (u, paper.PaperState(gamma, z), diag),
+            n = args[6].n
+            diag = {name: np.asarray(a).reshape(() if d.shape is None else (*d.shape, n))
+                    for (name, d), a in zip(paper.DIAGNOSTICS.items(), diagnostics,
+                                            strict=True)}
+            assert_close(args, (u, paper.PaperState(*kargs[-1]), diag),
                          paper_law_reference(*args))

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from fjmj import cli, deps
 from fjmj import dynamics as dyn
 from fjmj.constraints import Bounds
-from fjmj.controllers.paper import PaperState, paper_law
+from fjmj.controllers.paper import LAW, PaperState
 from fjmj.recording import load, recover
 from fjmj.recording import messages as pb
 from fjmj.recording.mcap_reader import RecordingError
@@ -95,8 +95,8 @@ def _recomputed_u(rec, scen, k: int) -> np.ndarray:
     bounds = Bounds(a["lower"][k], a["upper"][k], a["d_lower"][k], a["d_upper"][k],
                     a["dd_lower"][k], a["dd_upper"][k])
     state = PaperState(gamma=a["diag/gamma"][k].copy(), z=a["diag/z_obs"][k].copy())
-    u, _, _ = paper_law(a["t"][k], a["y"][k], a["ref"][k], bounds, state, scen.gains,
-                        dyn.ChainModel.from_params(scen.controller_params()), rec.result.dt)
+    u, _, _ = LAW.evaluate(a["t"][k], a["y"][k], a["ref"][k], bounds, state, scen.gains,
+                           dyn.ChainModel.from_params(scen.controller_params()), rec.result.dt)
     return u
 
 

@@ -155,8 +155,8 @@ def test_allocate_for_the_grid_leaves_exactly_the_grid_arrays_unfilled():
 
     scen = load_scenario(str(Path(__file__).resolve().parent.parent / "scenarios" / "suite"
                              / "funnel.toml"))
-    shapes = paper.PaperController(paper.PaperGains(n=2), dyn.ChainModel.from_params(
-        scen.params)).diagnostic_shapes()
+    shapes = paper.LAW.make(scen.params, dyn.ChainModel.from_params(scen.params),
+                            paper.PaperGains(n=2)).diagnostic_shapes()
     steps = 500
     filled = []
     for grid in (False, True):

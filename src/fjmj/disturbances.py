@@ -16,8 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fjmj.compiled import kernel
-from fjmj.params import per_joint as _vec
-from fjmj.params import shaped
+from fjmj.params import per_joint, shaped
 
 #: Most sinusoids per joint of `BandLimitedNoise`. Each costs n sines per control step and
 #: 2n floats of state; by the central limit theorem a sum of K random-phase sinusoids is
@@ -33,7 +32,7 @@ class PaperDecay:
     scale: np.ndarray | float = 1.0  # (n,) N·m, multiplies the paper's signal
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "scale", _vec(self.scale, self.n, "scale"))
+        object.__setattr__(self, "scale", per_joint(self.scale, self.n, "scale"))
 
     def value(self, t: float) -> np.ndarray:
         """d(t), (n,) N·m."""
@@ -56,7 +55,7 @@ class Constant:
     level: np.ndarray | float = 0.0  # (n,) N·m
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "level", _vec(self.level, self.n, "level"))
+        object.__setattr__(self, "level", per_joint(self.level, self.n, "level"))
 
     def value(self, t: float) -> np.ndarray:
         return self.level.copy()
@@ -79,8 +78,8 @@ class Step:
     after: np.ndarray | float = 1.0  # (n,) N·m
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "before", _vec(self.before, self.n, "before"))
-        object.__setattr__(self, "after", _vec(self.after, self.n, "after"))
+        object.__setattr__(self, "before", per_joint(self.before, self.n, "before"))
+        object.__setattr__(self, "after", per_joint(self.after, self.n, "after"))
 
     def value(self, t: float) -> np.ndarray:
         return (self.after if t >= self.time else self.before).copy()
@@ -101,7 +100,7 @@ class Sinusoid:
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "frequency", "phase", "offset"):
-            object.__setattr__(self, name, _vec(getattr(self, name), self.n, name))
+            object.__setattr__(self, name, per_joint(getattr(self, name), self.n, name))
 
     def value(self, t: float) -> np.ndarray:
         return self.grid_value(np.array([t], dtype=np.float64))[0]
@@ -134,7 +133,7 @@ class BandLimitedNoise:
     _phase: np.ndarray = field(init=False, repr=False)  # (n, components) rad
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "std", _vec(self.std, self.n, "std"))
+        object.__setattr__(self, "std", per_joint(self.std, self.n, "std"))
         if not (np.isfinite(self.cutoff) and self.cutoff > 0):
             raise ValueError(f"cutoff: expected a finite value > 0 Hz, got {self.cutoff}")
         if not 1 <= self.components <= MAX_NOISE_COMPONENTS:

@@ -79,7 +79,7 @@ def _registry() -> dict[str, ControllerSpec]:
     )
 
     return {
-        "paper": ControllerSpec(paper.PaperGains, paper.make, paper.SUMMARY),
+        "paper": paper.LAW.spec(),
         "pd_gravity": pd_gravity.LAW.spec(),
         "singular_perturbation": singular_perturbation.LAW.spec(),
         "feedback_linearization": feedback_linearization.LAW.spec(),

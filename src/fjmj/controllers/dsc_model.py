@@ -222,7 +222,7 @@ def initial_state(
     return State(gamma=gamma, z=z0)
 
 
-#: Units by step j (row) where rows differ (as `paper.DIAGNOSTIC_UNITS`).
+#: Units by step j (row) where rows differ (as `paper.DIAGNOSTICS`).
 DIAGNOSTICS = {
     "s": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),
     "w": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),

@@ -85,7 +85,9 @@ class Law:
             a tuple of arrays (a NamedTuple names them).
         table: table(gains, t) -> (len(t), m), the inputs that depend only on t (s); None:
             none (m = 0).
-        step: the compiled loop's step (`law_step_k` with the kernel bound), made here.
+        step: the compiled loop's step; None (the default): `law_step_k` with the kernel
+            bound. A law whose kernel copies its results out of a workspace may give a step
+            that writes them into the rows directly (the paper's `paper_step_k`).
     """
 
     kind: str
@@ -96,10 +98,11 @@ class Law:
     params: Callable[[Any, ChainModel, float], tuple]
     initial: Callable = no_state
     table: Callable[[Any, np.ndarray], np.ndarray] | None = None
-    step: Callable = field(init=False, repr=False)
+    step: Callable | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "step", compiled.bound(law_step_k, law_k=self.kernel))
+        if self.step is None:
+            object.__setattr__(self, "step", compiled.bound(law_step_k, law_k=self.kernel))
 
     def shapes(self) -> dict[str, tuple[int, ...] | None]:
         """Each diagnostic's shape before the joint axis (None: one value per step)."""
@@ -132,8 +135,9 @@ class Law:
         u, diag = self.kernel(np.asarray(y, dtype=np.float64), ref, bounds.lower,
                               bounds.upper, bounds.d_lower, bounds.d_upper,
                               self.rows(gains, [t])[0], self.params(gains, model, dt), nxt)
-        return u, nxt, {name: np.asarray(a) for name, a in
-                        zip(self.diagnostics, diag, strict=True)}
+        n = model.n
+        return u, nxt, {name: np.asarray(a).reshape(() if d.shape is None else (*d.shape, n))
+                        for (name, d), a in zip(self.diagnostics.items(), diag, strict=True)}
 
     def make(self, params: Any, model: ChainModel, gains: Any):
         """The registry's factory: the law with its state, for one run (the law needs only

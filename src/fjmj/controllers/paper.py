@@ -10,8 +10,10 @@ Choices the paper does not make, all parameters here: H; γ_j(0) = α_{j-1}(0)/h
 error); d̂(0) = 0; the filter is advanced by its exact solution with α/h and β held over the
 control period (explicit Euler is unstable at ω = 1e-4, Δt = 1 ms).
 
-The law is the pure function `paper_law`; `PaperController` is the stateful wrapper the runner
-drives.
+The law is the kernel `paper_law_k` over `paper_law_packed_into_k` (per joint, on scalars, into
+a workspace, so that a compiled step allocates nothing), declared as `LAW`
+(`fjmj.controllers.law`); `paper_step_k` is its compiled step. `fjmj.controllers.paper_reference`
+is the same law written equation by equation in numpy, and the tests hold this one to it.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from fjmj import dynamics as dyn
 from fjmj import observers
 from fjmj.compiled import kernel, put_k, put_row2_k, put_row3_k
 from fjmj.constraints import Bounds, constrained_quantities, constrained_quantities_into_k
-from fjmj.controllers.gains import positive_table as _rows
+from fjmj.controllers.gains import positive_table
+from fjmj.controllers.law import Diagnostic, Law
 from fjmj.dynamics import coriolis_into_k, gravity_into_k, mass_matrix_into_k, solve_spd_into_k
 from fjmj.observers import advance_into_k, estimate_into_k, observer_input_into_k
 from fjmj.search import Search
@@ -78,9 +81,9 @@ class PaperGains:
             scale = getattr(self, f"{name}_scale")
             if not (np.isfinite(scale) and scale > 0):
                 raise ValueError(f"{name}_scale: expected a finite value > 0, got {scale}")
-            table = _rows(getattr(self, name), rows, n, name)
+            table = positive_table(getattr(self, name), rows, n, name)
             if scale != 1.0:
-                table = _rows(table * scale, rows, n, name)
+                table = positive_table(table * scale, rows, n, name)
             object.__setattr__(self, name, table)
         if not (np.isfinite(self.lam) and self.lam > 0):
             raise ValueError(f"lambda: expected a finite value > 0, got {self.lam}")
@@ -240,32 +243,15 @@ def pack_gains_k(k, r, l, om, out):
 
 
 @kernel(inline=True)
-def paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
-                     k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt, ws):
-    """The law on arrays (see `paper_law`): eqs. (6)-(36) and one step of filters and NDO,
-    written into the `PaperWorkspace` ws (which it returns).
-
-    Args (shapes with n joints): x (4n,); x_d, dx_d (n,); the bounds (4, n); beta = β(t);
-    gamma (3, n), z (n,) the state; k, r, l (4, n), om (3, n), lam the gains; c the chain's
-    `ChainArrays`; obs_kind, obs_gain the observer (`observers.KIND_CODES`); decay =
-    e^{-c dt}; dt s.
-
-    It packs the gains (`pack_gains_k`) and runs `paper_law_packed_into_k`, the form the
-    compiled loop calls with gains packed once per run.
-    """
-    g = pack_gains_k(k, r, l, om, np.empty((15, k.shape[1])))
-    consts = (lam, c.cos0, c.sin0, c.gravity, obs_kind, obs_gain, decay, dt)
-    paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, g,
-                            consts, c.D, c.inertia_sum, c.sign, c.E, c.K, c.J, c.B, ws.vec,
-                            ws.rows3, ws.rows4, ws.square, ws.dM)
-    return ws
-
-
-@kernel(inline=True)
 def paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, g,
                             consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4, square,
                             dM):
-    """`paper_law_into_k` with the gains packed, g (15, n) of `pack_gains_k`; consts = (λ,
+    """The law on arrays: eqs. (6)-(36) and one step of filters and NDO, written into the
+    `PaperWorkspace` arrays (vec, rows3, rows4, square, dM).
+
+    Args (n joints): x (4n,); x_d, dx_d (n,); the bounds (4, n); beta = β(t); gamma (3, n), z
+    (n,) the state (read only: γ and z at t + dt go into the workspace); the gains packed,
+    g (15, n) of `pack_gains_k`; consts = (λ,
     cos φ0, sin φ0, gravity, observer kind, observer gain, decay, dt) (numbers only); the
     chain's arrays that the law reads (`ChainArrays` fields of the same names) and the
     workspace's arrays (`PaperWorkspace` fields), each passed on its own: compiled, every
@@ -376,79 +362,37 @@ def paper_law_packed_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, 
     advance_into_k(z, r_obs, decay, obs_gain, z_next)
 
 
-@kernel
-def paper_law_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z,
-                k, r, l, om, lam, c, obs_kind, obs_gain, decay, dt):
-    """`paper_law_into_k` into a fresh workspace (the arguments are the same, without ws).
+@kernel(inline=True)
+def paper_law_k(y, ref, lower, upper, d_lower, d_upper, table, params, state):
+    """The law on arrays (`fjmj.controllers.law`): `paper_law_packed_into_k` and its results
+    copied out of the workspace.
+
+    table = (β(t),); params = `step_params` (the gains packed, the numbers, the chain's
+    arrays the law reads and a `PaperWorkspace`'s arrays, overwritten at every call); state =
+    (γ (3, n), z (n,)), advanced to t + dt; x_d and ẋ_d are used.
 
     Returns:
-        u (n,); γ, z at t + dt; and the diagnostics s, w, zeta (4, n), alpha, dgamma, y
-        (3, n), d_hat (n,).
+        u (n,) N·m and the diagnostics s, w, zeta (4, n), alpha, gamma, dgamma, y (3, n),
+        d_hat, z_obs (n,) and beta (1,), in the order of DIAGNOSTICS.
     """
-    ws = paper_workspace_k(x_d.shape[-1])
-    paper_law_into_k(x, x_d, dx_d, lower, upper, d_lower, d_upper, beta, gamma, z, k, r, l, om,
-                     lam, c, obs_kind, obs_gain, decay, dt, ws)
-    vec, rows3, rows4 = ws.vec, ws.rows3, ws.rows4
-    return (vec[U], rows3[GAMMA_NEXT], vec[Z_NEXT], rows4[S_ROW], rows4[W_ROW], rows4[ZETA],
-            rows3[ALPHA], rows3[DGAMMA], rows3[Y_ROW], vec[D_HAT])
-
-
-def paper_law(
-    t: float,
-    x: np.ndarray,
-    ref: np.ndarray,
-    bounds: Bounds,
-    state: PaperState,
-    gains: PaperGains,
-    model: dyn.ChainModel,
-    dt: float,
-) -> tuple[np.ndarray, PaperState, dict[str, np.ndarray]]:
-    """One evaluation of the law and one step of its filters and observer (`paper_law_k`).
-
-    Args:
-        t: s, time.
-        x: (4n,) measured state (q, q̇, θ, θ̇); must lie inside the constraints.
-        ref: (5, n) x_d and its derivatives (only x_d and ẋ_d are used).
-        bounds: F_j1, F_j2 and Ḟ at t, each (4, n).
-        state: filter and observer state at t.
-        gains: design parameters.
-        model: the analytic chain (M, C, G, K, J, B).
-        dt: s, control period: how far the filters and observer are advanced.
-
-    Returns:
-        u (n,) N·m; the state at t + dt; diagnostics s, w, zeta (4, n), alpha, gamma,
-        dgamma, y (3, n), d_hat (n,), beta (scalar array).
-    """
-    beta, _ = scaling(gains, t)
-    obs = gains.observer
-    x = np.asarray(x, dtype=np.float64)
-    u, gamma, z, s, w, zeta, alpha, dgamma, y, d_hat = paper_law_k(
-        x, ref[0], ref[1], bounds.lower, bounds.upper, bounds.d_lower, bounds.d_upper, beta,
-        state.gamma, state.z, gains.k, gains.r, gains.l, gains.omega, gains.lam, model.arrays,
-        obs.code, obs.gain, obs.decay(dt), dt)
-    diag = {
-        "s": s, "w": w, "zeta": zeta,
-        "alpha": alpha,
-        "gamma": state.gamma.copy(),
-        "dgamma": dgamma,
-        "y": y,  # eq. (11), y_j = γ_j - α_{j-1}/h_j
-        "d_hat": d_hat,
-        "z_obs": state.z.copy(),
-        "beta": np.array(beta),
-    }
-    return u, PaperState(gamma=gamma, z=z), diag
+    g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4, square, dM = params
+    gamma, z = state
+    paper_law_packed_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, table[0], gamma,
+                            z, g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4,
+                            square, dM)
+    diagnostics = (rows4[S_ROW].copy(), rows4[W_ROW].copy(), rows4[ZETA].copy(),
+                   rows3[ALPHA].copy(), gamma.copy(), rows3[DGAMMA].copy(), rows3[Y_ROW].copy(),
+                   vec[D_HAT].copy(), z.copy(), table[:1].copy())
+    gamma[:] = rows3[GAMMA_NEXT]
+    z[:] = vec[Z_NEXT]
+    return vec[U].copy(), diagnostics
 
 
 @kernel(inline=True)
 def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out, diag):
-    """`paper_law_k` in the compiled loop's form (`engine.CompiledLaw.step`).
-
-    table = (β(t),); params = (g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4,
-    square, dM) (`step_params`, the arguments of `paper_law_packed_into_k`): the gains packed
-    once per run (`pack_gains_k`), the numbers, the chain's arrays the law reads and the
-    `PaperWorkspace`'s arrays, the run's scratch, overwritten at every step; state = (γ, z),
-    advanced in place; diag gets the diagnostics in the order of DIAGNOSTIC_SHAPES. Returns
-    the diagnostic width written.
+    """`paper_law_k` in the compiled loop's form (`engine.CompiledLaw.step`), without its
+    copies: the workspace's rows go straight into u_out and diag (without views of them,
+    each a reference count). Returns the diagnostic width written.
     """
     g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4, square, dM = params
     gamma, z = state
@@ -456,7 +400,6 @@ def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state
     paper_law_packed_into_k(y, ref[0], ref[1], lower, upper, d_lower, d_upper, beta, gamma, z,
                             g, consts, D, inertia_sum, sign, E, K, J, B, vec, rows3, rows4,
                             square, dM)
-    # The workspace's rows are copied out without views of them (each a reference count).
     put_row2_k(u_out, 0, vec, U)
     o = put_row3_k(diag, 0, rows4, S_ROW)
     o = put_row3_k(diag, o, rows4, W_ROW)
@@ -475,15 +418,22 @@ def paper_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state
     return o + 1
 
 
-def step_params(gains: PaperGains, c: dyn.ChainArrays, dt: float) -> tuple:
-    """The params tuple of `paper_step_k` for one run (gains packed, a fresh workspace)."""
+def step_params(gains: PaperGains, model: dyn.ChainModel, dt: float) -> tuple:
+    """The params of `paper_law_k` and `paper_step_k` for one run (gains packed once, a fresh
+    workspace)."""
     obs = gains.observer
+    c = model.arrays
     n = gains.k.shape[1]
     packed = pack_gains_k(gains.k, gains.r, gains.l, gains.omega, np.empty((15, n)))
     consts = (float(gains.lam), float(c.cos0), float(c.sin0), float(c.gravity), obs.code,
               float(obs.gain), obs.decay(dt), float(dt))
     return (packed, consts, c.D, c.inertia_sum, c.sign, c.E, c.K, c.J, c.B,
             *paper_workspace_k(n))
+
+
+def beta_table(gains: PaperGains, t: np.ndarray) -> np.ndarray:
+    """β on the time grid t (s), (len(t), 1): the law's one input that depends only on t."""
+    return scaling(gains, t)[0].reshape(-1, 1)
 
 
 def initial_state(
@@ -499,7 +449,7 @@ def initial_state(
     """γ_j(0) = α_{j-1}(0)/h_j(0) (zero filter error, `zero_filter_error`) and z(0) giving
     d̂(0) = d_hat0 (default 0)."""
     z0 = observers.initial_at(gains.observer, model, x, d_hat0)
-    gamma = zero_filter_error(paper_law, PaperState, t, x, ref, bounds, z0, gains, model)
+    gamma = zero_filter_error(LAW.evaluate, PaperState, t, x, ref, bounds, z0, gains, model)
     return PaperState(gamma=gamma, z=z0)
 
 
@@ -528,78 +478,29 @@ def zero_filter_error(evaluate, state_type, t: float, y: np.ndarray, ref: np.nda
     return gamma
 
 
-DIAGNOSTIC_SHAPES = {
-    "s": (4,), "w": (4,), "zeta": (4,), "alpha": (3,), "gamma": (3,), "dgamma": (3,),
-    "y": (3,), "d_hat": (), "z_obs": (), "beta": None,
+#: Units by paper step j (row) where rows differ. s_j = v_j / h_j (eq. (6)) has the inverse
+#: unit of its state; the paper's backstepping signals w, ζ, α/h, γ, y live in s-space (eqs.
+#: (9)-(36)), so they carry the unit of the s_j they are compared with.
+DIAGNOSTICS = {
+    "s": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),
+    "w": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),
+    "zeta": Diagnostic((4,), ("1/rad", "s/rad", "1/rad", "s/rad")),
+    "alpha": Diagnostic((3,), ("rad/s", "rad", "rad/s")),  # α_1..α_3: controls for x2..x4
+    # γ_2..γ_4, filter outputs tracking α_{j-1}/h_j
+    "gamma": Diagnostic((3,), ("s/rad", "1/rad", "s/rad")),
+    "dgamma": Diagnostic((3,), ("1/rad", "1/(rad·s)", "1/rad")),  # γ̇_2..γ̇_4
+    "y": Diagnostic((3,), ("s/rad", "1/rad", "s/rad")),  # y_j = γ_j - α_{j-1}/h_j, eq. (11)
+    "d_hat": Diagnostic((), ("N·m",)),
+    "z_obs": Diagnostic((), ("N·m",)),
+    "beta": Diagnostic(None, ("1",)),
 }
-
-#: Unit of each diagnostic, by paper step j (row) where rows differ. s_j = v_j / h_j (eq. (6))
-#: has the inverse unit of its state; the paper's backstepping signals w, ζ, α/h, γ, y live in
-#: s-space (eqs. (9)-(36)), so they carry the unit of the s_j they are compared with.
-DIAGNOSTIC_UNITS = {
-    "s": ("1/rad", "s/rad", "1/rad", "s/rad"),
-    "w": ("1/rad", "s/rad", "1/rad", "s/rad"),
-    "zeta": ("1/rad", "s/rad", "1/rad", "s/rad"),
-    "alpha": ("rad/s", "rad", "rad/s"),  # α_1..α_3: virtual controls for x2, x3, x4
-    "gamma": ("s/rad", "1/rad", "s/rad"),  # γ_2..γ_4, filter outputs tracking α_{j-1}/h_j
-    "dgamma": ("1/rad", "1/(rad·s)", "1/rad"),  # γ̇_2..γ̇_4
-    "y": ("s/rad", "1/rad", "s/rad"),  # y_j = γ_j - α_{j-1}/h_j, eq. (11)
-    "d_hat": ("N·m",),
-    "z_obs": ("N·m",),
-    "beta": ("1",),
-}
-
 
 SUMMARY = ("the paper's NDO + SDF + filtered-backstepping law, eqs. (6)-(36), as printed "
            "with its errata")
 
-
-class PaperController:
-    """Stateful wrapper around `paper_law` for the runner (one instance per run)."""
-
-    name = "paper"
-
-    def __init__(self, gains: PaperGains, model: dyn.ChainModel) -> None:
-        self.gains = gains
-        self.model = model
-        self.state: PaperState | None = None
-
-    def diagnostic_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Shape of each diagnostic per control step (n is the last axis unless scalar)."""
-        n = self.model.n
-        return {k: (() if v is None else (*v, n)) for k, v in DIAGNOSTIC_SHAPES.items()}
-
-    def diagnostic_units(self) -> dict[str, tuple[str, ...]]:
-        """Unit of each diagnostic, one per row of its first axis (or one for all)."""
-        return DIAGNOSTIC_UNITS
-
-    def reset(self, t: float, x: np.ndarray, ref: np.ndarray, bounds: Bounds) -> None:
-        """Initialise the filters and the observer at the initial state."""
-        self.state = initial_state(t, x, ref, bounds, self.gains, self.model)
-
-    def __call__(self, t: float, x: np.ndarray, ref: np.ndarray, bounds: Bounds,
-                 dt: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """u at t, and the diagnostics that produced it; advances the internal state by dt."""
-        assert self.state is not None, "reset() first"
-        u, self.state, diag = paper_law(t, x, ref, bounds, self.state, self.gains, self.model, dt)
-        return u, diag
-
-    def compiled(self, t: np.ndarray, dt: float):
-        """The compiled path from the current state (`engine.CompiledLaw`); t is the grid, s."""
-        from fjmj.engine import CompiledLaw
-
-        assert self.state is not None, "reset() first"
-        g = self.gains
-        beta, _ = scaling(g, np.asarray(t, dtype=np.float64))
-        params = step_params(g, self.model.arrays, dt)
-        state = (self.state.gamma.copy(), self.state.z.copy())
-        return CompiledLaw(name="the paper law", step=paper_step_k, params=params, state=state,
-                           table=np.ascontiguousarray(beta).reshape(-1, 1))
-
-
-def make(params, model: dyn.ChainModel, gains: PaperGains) -> PaperController:
-    """The registry's factory (the law needs only the analytic chain)."""
-    return PaperController(gains, model)
+LAW = Law(kind="paper", summary=SUMMARY, gains=PaperGains, kernel=paper_law_k,
+          diagnostics=DIAGNOSTICS, params=step_params, initial=initial_state, table=beta_table,
+          step=paper_step_k)
 
 
 def transformed_rates(

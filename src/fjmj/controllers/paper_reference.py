@@ -1,6 +1,6 @@
 """The paper's law, eqs. (5)-(36), written equation by equation in plain numpy.
 
-`paper_law_reference` is the readable form of `fjmj.controllers.paper.paper_law`: same
+`paper_law_reference` is the readable form of `fjmj.controllers.paper.LAW.evaluate`: same
 arguments, same results, same diagnostics, but vectorised over the joints and ordered as the
 paper prints the design (NDO, SDF transform, filters, steps 1-4), each line or group tagged with
 its equation number. The fast form (`paper.paper_law_packed_into_k`: scalar loops over packed
@@ -48,7 +48,7 @@ def paper_law_reference(t: float, x: np.ndarray, ref: np.ndarray, bounds: Bounds
         dt: s, control period: how far the filters and the observer are advanced.
 
     Returns:
-        u (n,) N·m; the state at t + dt; the diagnostics of `paper.paper_law`: s, w, zeta
+        u (n,) N·m; the state at t + dt; the diagnostics of `paper.LAW.evaluate`: s, w, zeta
         (4, n), alpha, gamma, dgamma, y (3, n), d_hat (n,) N·m, z_obs (n,) N·m (z at t), beta
         (0-d array).
     """
