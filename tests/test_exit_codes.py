@@ -292,14 +292,14 @@ def test_export_model_timestep_must_be_finite_and_at_most_the_scenario_limit(cap
 def test_export_model_output_paths(tmp_path, capsys):
     missing = tmp_path / "nope" / "m.xml"
     assert _error(capsys, ["export-model", "-o", str(missing)]) == (
-        f"-o {missing}: cannot write: the folder {missing.parent} does not exist")
+        f"-o {missing}: the folder {missing.parent} does not exist")
     assert _error(capsys, ["export-model", "-o", str(tmp_path)]) == (
-        f"-o {tmp_path}: is a folder; expected a file name")
+        f"-o {tmp_path}: is a folder; give the file to write")
     a_file = tmp_path / "file"
     a_file.write_text("x")
     under = a_file / "m.xml"
     assert _error(capsys, ["export-model", "-o", str(under)]) == (
-        f"-o {under}: cannot write: {a_file} is a file, not a folder")
+        f"-o {under}: {a_file} is a file, not a folder")
     target = tmp_path / "m.xml"
     assert cli.main(["export-model", "-o", str(target)]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "m.xml"]  # no temp left

@@ -318,11 +318,11 @@ def test_recover_output_paths_are_one_line_errors(run, tmp_path, capsys):
     src = _write(tmp_path, data)
     for out, message in [
             (tmp_path / "missing" / "x.mcap",
-             f"{tmp_path / 'missing' / 'x.mcap'}: the output folder {tmp_path / 'missing'} does "
+             f"-o {tmp_path / 'missing' / 'x.mcap'}: the folder {tmp_path / 'missing'} does "
              "not exist"),
-            (tmp_path, f"{tmp_path}: is a folder; give the file to write, e.g. "
+            (tmp_path, f"-o {tmp_path}: is a folder; give the file to write, e.g. "
                        f"{tmp_path / 'run.mcap'}"),
-            (src / "x.mcap", f"{src / 'x.mcap'}: the output folder {src} is not a folder")]:
+            (src / "x.mcap", f"-o {src / 'x.mcap'}: {src} is a file, not a folder")]:
         assert cli.main(["recover", str(src), "-o", str(out)]) == 2
         assert capsys.readouterr().err == f"fjmj recover: error: {message}\n"
     assert not (tmp_path / "missing").exists()

@@ -119,8 +119,8 @@ def test_save_onto_a_folder_or_under_a_file_is_a_one_line_error(tmp_path, capsys
     assert cli.main(["view", str(rrd), "--save", str(tmp_path)]) == 2
     assert cli.main(["view", str(rrd), "--save", str(rrd / "y.rrd")]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"fjmj view: error: {tmp_path}: is a folder; give the .rrd file to write, e.g. {rrd}",
-        f"fjmj view: error: {rrd / 'y.rrd'}: {rrd} is not a folder"]
+        f"fjmj view: error: --save {tmp_path}: is a folder; give the file to write, e.g. {rrd}",
+        f"fjmj view: error: --save {rrd / 'y.rrd'}: {rrd} is a file, not a folder"]
     assert cli.main(["view", str(rrd), "--save", str(tmp_path / "new" / "y.rrd")]) == 0
     assert (tmp_path / "new" / "y.rrd").read_bytes() == b"RRF2 rrd bytes"
     assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["y.rrd"]

@@ -49,20 +49,11 @@ def _params_from_args(args: argparse.Namespace):
 def _write_output(flag: str, output: str, text: str) -> None:
     """Write `text` to the file `output` (named by `flag`) atomically, or a one-line UserError
     naming what is wrong with the path."""
-    from fjmj.errors import check_name_length, check_output_path, one_line
+    from fjmj.errors import check_output_path, one_line
     from fjmj.summary import write_text
 
-    path = check_name_length(output, flag)
+    path = check_output_path(output, flag)
     shown = f"{flag} {one_line(output, 120)}"
-    if path.is_dir():
-        raise UserError(f"{shown}: is a folder; expected a file name")
-    parent = path.parent
-    if not parent.is_dir():
-        where = one_line(str(parent), 80)
-        why = f"{where} is a file, not a folder" if parent.exists() else \
-            f"the folder {where} does not exist"
-        raise UserError(f"{shown}: cannot write: {why}")
-    check_output_path(output, flag)  # a device, a FIFO or a link there is not replaced
     try:
         write_text(path, text)
     except OSError as exc:

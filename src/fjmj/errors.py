@@ -100,17 +100,19 @@ def brief(value: object, limit: int = MAX_VALUE) -> str:
 NAME_MAX = 255
 
 
-def check_output_path(path: str | os.PathLike, flag: str = "", *,
-                      parent_must_exist: bool = True) -> Path:
-    """The file `path` as an output may be written to: a name that fits, in a folder that
-    exists, and either not there yet or a regular file. A device, a FIFO, a socket, a
-    symbolic link or a folder there is refused (writing to a temporary name and renaming it
-    into place would replace it with a file); so is a name too long for the file system.
+def check_output_path(path: str | os.PathLike, flag: str = "", *, example: str | None = None,
+                      make_parents: bool = False) -> Path:
+    """The file `path` as an output may be written to: a name that fits, not a folder, in a
+    folder that exists (or, with `make_parents`, under no file), and either not there yet or
+    a regular file. A device, a FIFO, a socket or a symbolic link there is refused (writing
+    to a temporary name and renaming it into place would replace it with a file); so is a
+    name too long for the file system. Every command that writes a file checks it here.
 
     Args:
         path: the file to write.
         flag: how the message names it ("-o", "--save").
-        parent_must_exist: refuse a folder that does not exist (the caller makes it if not).
+        example: a file name to suggest when `path` is a folder (e.g. "run.mcap").
+        make_parents: the caller makes the missing folders: only a file in the way is refused.
 
     Raises:
         UserError: one line naming `flag`, the path and what is wrong.
@@ -119,21 +121,28 @@ def check_output_path(path: str | os.PathLike, flag: str = "", *,
     shown = f"{flag} {one_line(str(path), 120)}".strip()
     try:
         mode = os.lstat(given).st_mode
-    except (FileNotFoundError, NotADirectoryError):  # nothing there (a caller checks above)
+    except (FileNotFoundError, NotADirectoryError):  # nothing there
         mode = None
     except OSError as exc:
         raise UserError(f"{shown}: cannot use it ({exc.strerror})") from None
+    if mode is not None and stat.S_ISDIR(mode):
+        hint = f", e.g. {one_line(str(given / example), 120)}" if example else ""
+        raise UserError(f"{shown}: is a folder; give the file to write{hint}")
     if mode is not None and not stat.S_ISREG(mode):
-        kind = ("a folder" if stat.S_ISDIR(mode) else "a symbolic link" if stat.S_ISLNK(mode)
+        kind = ("a symbolic link" if stat.S_ISLNK(mode)
                 else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
                 else "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
                 else "not a regular file")
         raise UserError(f"{shown}: is {kind}; expected a regular file to write (it would be "
                         "replaced)")
     parent = given.parent if str(given.parent) else Path(".")
-    if parent_must_exist and not parent.is_dir():
-        why = "is not a folder" if parent.exists() else "does not exist"
-        raise UserError(f"{shown}: the folder {one_line(str(parent), 80)} {why}")
+    above = parent
+    while make_parents and not above.exists() and above != above.parent:
+        above = above.parent
+    if above.exists() and not above.is_dir():
+        raise UserError(f"{shown}: {one_line(str(above), 80)} is a file, not a folder")
+    if not above.exists():
+        raise UserError(f"{shown}: the folder {one_line(str(parent), 80)} does not exist")
     return given
 
 

@@ -50,7 +50,7 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
-from fjmj.errors import UserError, check_name_length, check_output_path, one_line, umask
+from fjmj.errors import UserError, check_output_path, one_line, umask
 from fjmj.recording import columns
 from fjmj.recording.mcap_writer import (
     BLOCK_ENCODING,
@@ -657,16 +657,6 @@ class RecoverReport:
     stopped: str
 
 
-def _check_output(dst: Path) -> None:
-    """Raises RecordingError unless `dst` names a file in an existing folder."""
-    if dst.is_dir():
-        raise RecordingError(f"{dst}: is a folder; give the file to write, e.g. "
-                             f"{dst / 'run.mcap'}")
-    if not dst.parent.is_dir():
-        what = "is not a folder" if dst.parent.exists() else "does not exist"
-        raise RecordingError(f"{dst}: the output folder {dst.parent} {what}")
-
-
 def recover(src: str | Path, dst: str | Path) -> RecoverReport:
     """Copy every intact record of `src` (e.g. a killed run's .partial) into a valid, indexed
     MCAP `dst`: schemas, channels, messages in file order, and metadata.
@@ -679,9 +669,7 @@ def recover(src: str | Path, dst: str | Path) -> RecoverReport:
             a cut tail, not damage), or holds no complete block; or `dst` is the input, a
             folder, in a missing folder or unwritable.
     """
-    src, dst = Path(src), check_name_length(dst, "-o")
-    _check_output(dst)
-    check_output_path(dst, "-o")  # a device, a FIFO or a link there is not replaced
+    src, dst = Path(src), check_output_path(dst, "-o", example="run.mcap")
     if src.resolve() == dst.resolve():
         raise RecordingError(f"{dst}: the output must differ from the input")
     scan = _scan(src)

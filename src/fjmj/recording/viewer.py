@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from fjmj import interrupts
-from fjmj.errors import UserError, check_name_length, check_output_path, one_line
+from fjmj.errors import UserError, check_output_path, one_line
 from fjmj.params import RobotParams
 from fjmj.recording.mcap_reader import Recording, RecordingError, load, metadata_number
 from fjmj.recording.mcap_writer import PARTIAL_SUFFIX
@@ -122,18 +122,9 @@ def save_rrd(rrd: Path, target: str | Path) -> Path:
     Raises:
         UserError: `target` is a folder, lies under a file, or cannot be written.
     """
-    target = check_name_length(target, "--save")
-    if target.is_dir():
-        raise UserError(f"{target}: is a folder; give the .rrd file to write, e.g. "
-                        f"{target / rrd.name}")
-    check_output_path(target, "--save", parent_must_exist=False)  # no device, FIFO or link
+    target = check_output_path(target, "--save", example=rrd.name, make_parents=True)
     if target.exists() and target.resolve() == rrd.resolve():
         return target
-    above = target.parent
-    while not above.exists() and above != above.parent:
-        above = above.parent
-    if not above.is_dir():
-        raise UserError(f"{target}: {above} is not a folder")
     from fjmj.summary import atomic
 
     try:
