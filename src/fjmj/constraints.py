@@ -7,6 +7,7 @@ The constrained quantities are z1 = x1 - x_d (j = 1) and x2, x3, x4 (j = 2, 3, 4
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -37,6 +38,14 @@ class Bounds:
     d_upper: np.ndarray  # Ḟ_j2 per s
     dd_lower: np.ndarray  # F̈_j1 per s²
     dd_upper: np.ndarray  # F̈_j2 per s²
+
+
+class Constraints(Protocol):
+    """The constraint bounds F_j1(t), F_j2(t) of every constrained quantity."""
+
+    def evaluate(self, t: float) -> Bounds:
+        """The bounds and their first two time derivatives at t (s)."""
+        ...
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

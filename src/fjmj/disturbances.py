@@ -12,6 +12,7 @@ Signals are frozen dataclasses with ``value(t)`` and ``rate(t)``, each returning
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -22,6 +23,14 @@ from fjmj.params import per_joint, shaped
 #: 2n floats of state; by the central limit theorem a sum of K random-phase sinusoids is
 #: Gaussian to about 1/sqrt(K) already, 3 % at 1024, so more buys nothing but time and memory.
 MAX_NOISE_COMPONENTS = 1024
+
+
+class Disturbance(Protocol):
+    """A joint-space disturbance d(t) (the tip forces come separately, as `TipForce`)."""
+
+    def value(self, t: float) -> np.ndarray:
+        """d at t (s): (n,) N·m."""
+        ...
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

@@ -7,11 +7,11 @@ rad, rad/s, rad/s², rad/s³, rad/s⁴.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from fjmj.params import per_joint as _vec
-from fjmj.params import shaped
+from fjmj.params import per_joint, shaped
 
 
 def _sine_derivatives(amp, w, phase, t) -> np.ndarray:
@@ -19,6 +19,16 @@ def _sine_derivatives(amp, w, phase, t) -> np.ndarray:
     arg = w * t + phase
     s, c = np.sin(arg), np.cos(arg)
     return np.stack([amp * s, amp * w * c, -amp * w**2 * s, -amp * w**3 * c, amp * w**4 * s])
+
+
+class Reference(Protocol):
+    """A reference trajectory x_d(t) for n joints."""
+
+    n: int
+
+    def derivatives(self, t: float) -> np.ndarray:
+        """x_d and its first four derivatives at t (s): (5, n), rad, rad/s, ..., rad/s⁴."""
+        ...
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -33,7 +43,7 @@ class Sine:
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "frequency", "phase", "offset"):
-            object.__setattr__(self, name, _vec(getattr(self, name), self.n, name))
+            object.__setattr__(self, name, per_joint(getattr(self, name), self.n, name))
 
     def derivatives(self, t: float) -> np.ndarray:
         return self.grid_derivatives(np.array([t], dtype=np.float64))[0]
@@ -63,7 +73,7 @@ class MultiSine:
                 getattr(self, name), (m, self.n), name,
                 f"a number, {self.n} values or rows of {self.n} values (one row per sinusoid, "
                 f"{m} as in amplitudes)"))
-        object.__setattr__(self, "offset", _vec(self.offset, self.n, "offset"))
+        object.__setattr__(self, "offset", per_joint(self.offset, self.n, "offset"))
 
     def derivatives(self, t: float) -> np.ndarray:
         out = _sine_derivatives(self.amplitudes, self.frequencies, self.phases, t).sum(axis=1)
@@ -82,8 +92,8 @@ class QuinticStep:
     duration: float = 2.0  # s
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", _vec(self.start, self.n, "start"))
-        object.__setattr__(self, "end", _vec(self.end, self.n, "end"))
+        object.__setattr__(self, "start", per_joint(self.start, self.n, "start"))
+        object.__setattr__(self, "end", per_joint(self.end, self.n, "end"))
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration: expected a finite value > 0 s, got {self.duration}")
 
@@ -115,7 +125,7 @@ class ConstantReference:
     value: np.ndarray | float = 0.0  # (n,) rad
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "value", _vec(self.value, self.n, "value"))
+        object.__setattr__(self, "value", per_joint(self.value, self.n, "value"))
 
     def derivatives(self, t: float) -> np.ndarray:
         return self.grid_derivatives(np.array([t], dtype=np.float64))[0]

@@ -11,16 +11,21 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fjmj import compiled, interrupts
 from fjmj import kinematics as kin
-from fjmj.constraints import STATE_NAMES, Bounds, constrained_quantities, margins
-from fjmj.disturbances import tip_forces
+from fjmj.constraints import STATE_NAMES, Bounds, Constraints, constrained_quantities, margins
+from fjmj.disturbances import Disturbance, tip_forces
 from fjmj.errors import UserError
-from fjmj.plant import AnalyticPlant
+from fjmj.plant import AnalyticPlant, Plant
+from fjmj.references import Reference
 from fjmj.sensors import SensorModel
+
+if TYPE_CHECKING:
+    from fjmj.controllers import Controller
 
 
 class Status(StrEnum):
@@ -101,12 +106,12 @@ ENGINES = ("numpy", "compiled")
 
 
 def run_closed_loop(
-    plant,
-    controller,
+    plant: Plant,
+    controller: Controller,
     *,
-    reference,
-    constraints,
-    disturbance,
+    reference: Reference,
+    constraints: Constraints,
+    disturbance: Disturbance,
     x0: np.ndarray,
     duration: float,
     control_period: float,
