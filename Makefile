@@ -7,7 +7,7 @@ LOCK := requirements-lock.txt
 PIP_VERSION := 26.3.1
 export MUJOCO_GL ?= disable
 
-.PHONY: demo test lint check reproduce bench bench-speed leaderboard tune clean vulkan browser lock \
+.PHONY: demo test lint check reproduce bench bench-speed leaderboard tune clean vulkan browser egl test-rl lock \
 	lock-upgrade upgrade-check
 
 # The venv: exactly the lock's versions (hash-checked), then fjmj itself without dependencies.
@@ -75,9 +75,28 @@ browser:
 	    --no-install-recommends chromium chromium-driver >/dev/null; \
 	else echo "note: no headless Chromium; the leaderboard.html browser test will be skipped"; fi
 
-test: $(STAMP) vulkan browser
+# Mesa's EGL (software rendering) for the environments' rgb_array frames; best effort off Debian.
+egl:
+	@if ls /usr/share/glvnd/egl_vendor.d/50_mesa.json >/dev/null 2>&1; then :; \
+	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	    libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null; \
+	elif command -v apt-get >/dev/null 2>&1 && sudo -n true 2>/dev/null; then \
+	  sudo -n env DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	    --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null; \
+	else echo "note: no EGL; the rgb_array rendering test will be skipped"; fi
+
+test: $(STAMP) vulkan browser egl
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# Stable-Baselines3 on the environments (make_vec_env, PPO): not in `make test`, since PyPI's
+# torch is the CUDA build (several GB); this installs SB3 and its torch into the venv first.
+test-rl: $(STAMP) egl
+	$(BIN)/pip install -q stable-baselines3
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_envs_sb3.py
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_recording.py

@@ -1,7 +1,9 @@
 """Environment steps per second against a bare mj_step loop on the same MJCF.
 
 Every variant runs in this one process, interleaved, `--reps` times, and the medians are
-printed (steps/s, and the ratio of each to the bare loop within the same repetition):
+printed (steps/s; the ratio of each to the bare loop's rate within the same repetition; and the
+env-step ratio, the wall time of an env step over that of one bare step, the issue-21 target
+being <= 3):
 
 * bare: `bench_speed.bare_loop`, a Python loop of mj_step with ctrl written before each, one
   control period (control_period / timestep physics steps) per step.
@@ -95,17 +97,20 @@ def main() -> int:
         run()
     rates: dict[str, list[float]] = {name: [] for name in variants}
     ratios: dict[str, list[float]] = {name: [] for name in variants if name != "bare"}
+    costs: dict[str, list[float]] = {name: [] for name in variants if name != "bare"}
     for _ in range(args.reps):
         times = {name: run() for name, run in variants.items()}
         for name, seconds in times.items():
             rates[name].append(args.steps / seconds)
             if name != "bare":
                 ratios[name].append(times["bare"] / seconds)
+                costs[name].append(seconds / times["bare"])
     result = {
         "scenario": args.scenario, "steps": args.steps, "reps": args.reps,
         "substeps": substeps,
         "steps_per_s": {name: statistics.median(v) for name, v in rates.items()},
         "ratio_to_bare": {name: statistics.median(v) for name, v in ratios.items()},
+        "env_step_ratio": {name: statistics.median(v) for name, v in costs.items()},
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -114,7 +119,9 @@ def main() -> int:
           f"median of {args.reps}")
     for name, rate in result["steps_per_s"].items():
         ratio = result["ratio_to_bare"].get(name)
-        tail = "" if ratio is None else f"  (env/bare = {ratio:.3f})"
+        cost = result["env_step_ratio"].get(name)
+        tail = "" if ratio is None else \
+            f"  (rate env/bare = {ratio:.3f}; env step = {cost:.2f} × a bare step)"
         print(f"  {name:<11} {rate:>10.0f} steps/s  {1e6 / rate:8.1f} µs/step{tail}")
     return 0
 

@@ -52,35 +52,39 @@ NOT_NORMALISED = ("\x1b[33mWARN: For Box action spaces, we recommend using a sym
 def test_check_env_passes_on_every_registered_id(env_id):
     """Gymnasium's checker runs reset/step/seeding/data-reuse checks; it raises on a failure.
     The warnings it gives are exactly the documented design: three unbounded observation
-    Boxes and an action in N·m."""
+    Boxes (the action is normalized by default). Its render check needs a GL backend, which
+    MUJOCO_GL=disable (this suite's) has not: tests/test_envs_rl.py runs it under EGL."""
     env = gymnasium.make(env_id, **_kwargs(env_id))
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
-        check_env(env.unwrapped)
-    assert sorted(_messages(record)) == sorted([NOT_NORMALISED] + [INF_LOW, INF_HIGH] * 3)
+        check_env(env.unwrapped, skip_render_check=True)
+    assert sorted(_messages(record)) == sorted([INF_LOW, INF_HIGH] * 3)
 
 
-def test_check_env_with_normalized_actions_has_no_action_warning():
-    env = gymnasium.make("fjmj/Saturation-v0", overrides=SHORT, normalize_actions=True)
+def test_check_env_with_raw_actions_warns_of_the_unnormalized_box():
+    env = gymnasium.make("fjmj/Saturation-v0", overrides=SHORT, normalize_actions=False)
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
-        check_env(env.unwrapped)
-    assert sorted(_messages(record)) == sorted([INF_LOW, INF_HIGH] * 3)
-    assert env.action_space == gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float64)
+        check_env(env.unwrapped, skip_render_check=True)
+    assert sorted(_messages(record)) == sorted([NOT_NORMALISED] + [INF_LOW, INF_HIGH] * 3)
+    assert env.action_space == gymnasium.spaces.Box(-10.0, 10.0, (2,), np.float32)
 
 
 def test_spaces_units_and_bounds():
-    """n = 2: y (8,), ref (5, 2), margin (4, 2), time in [0, 0.05 s]; u within ±1000 N·m
-    without plant.ctrl_limit and ±10 N·m with saturation.toml's."""
+    """n = 2: y (8,), ref (5, 2), margin (4, 2), time in [0, 0.05 s]; the action float32 in
+    [-1, 1] by default, and raw u within ±1000 N·m without plant.ctrl_limit and ±10 N·m with
+    saturation.toml's."""
     env = gymnasium.make("fjmj/Paper2Link-v0", overrides=SHORT)
     space = env.observation_space
     assert list(space) == ["margin", "ref", "time", "y"]
     assert {k: s.shape for k, s in space.items()} == {"margin": (4, 2), "ref": (5, 2),
                                                      "time": (1,), "y": (8,)}
     assert space["time"].high.tolist() == [0.05] and space["time"].low.tolist() == [0.0]
-    assert env.action_space == gymnasium.spaces.Box(-1000.0, 1000.0, (2,), np.float64)
-    sat = gymnasium.make("fjmj/Saturation-v0", overrides=SHORT)
-    assert sat.action_space == gymnasium.spaces.Box(-10.0, 10.0, (2,), np.float64)
+    assert env.action_space == gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    raw = gymnasium.make("fjmj/Paper2Link-v0", overrides=SHORT, normalize_actions=False)
+    assert raw.action_space == gymnasium.spaces.Box(-1000.0, 1000.0, (2,), np.float32)
+    sat = gymnasium.make("fjmj/Saturation-v0", overrides=SHORT, normalize_actions=False)
+    assert sat.action_space == gymnasium.spaces.Box(-10.0, 10.0, (2,), np.float32)
 
 
 def _rollout(env, policy, seed=None):
@@ -105,17 +109,19 @@ def _rollout(env, policy, seed=None):
 def test_controller_policy_reproduces_fjmj_run_bit_for_bit(path, overrides, seed, plant):
     """The scenario's controller through the env gives `fjmj run`'s numpy-path arrays exactly:
     both run `runner.control_step`, and the policy calls the controller as the runner does.
-    `seed` goes through reset(seed=...) and must equal ``--set run.seed=SEED``; sensor noise,
+    `seed` goes through reset(seed=...), the bench's episode SEED (its draws and run.seed,
+    tests/test_envs_rl.py checks them against `fjmj bench`'s plan); sensor noise,
     a measurement delay, model error (the controller's robot drawn from the seed), tip forces
     and time-varying bounds each take their own route into the step."""
     env = gymnasium.make("fjmj/Scenario-v0", scenario=str(path), overrides=overrides,
-                         plant=plant)
+                         plant=plant, normalize_actions=False)
     info = _rollout(env, fe.ControllerPolicy(env), seed=seed)
     got = env.unwrapped.core.result()
-    extra = [] if seed is None else [f"run.seed={seed}"]
-    want = load_scenario(path, overrides=overrides + extra).simulate(plant=plant,
-                                                                      engine="numpy")
-    assert want.status == "completed" and info == {"cost": 0.0, "status": "completed"}
+    episode = list(env.unwrapped.scenario.overrides)
+    assert episode[:len(overrides)] == overrides
+    want = load_scenario(path, overrides=episode).simulate(plant=plant, engine="numpy")
+    assert want.status == "completed"
+    assert (info["cost"], info["status"]) == (0.0, "completed")
     assert (got.status, got.message, got.n_samples, got.plant) == (
         want.status, want.message, want.n_samples, want.plant)
     keys = [k for k in want.arrays if not k.startswith("diag/")]
@@ -126,7 +132,7 @@ def test_controller_policy_reproduces_fjmj_run_bit_for_bit(path, overrides, seed
 
 def test_controller_policy_from_a_scenario_file_and_its_first_observation():
     policy = fe.ControllerPolicy(PAPER, overrides=SHORT)
-    env = fe.FjmjEnv(PAPER, overrides=SHORT)
+    env = fe.FjmjEnv(PAPER, overrides=SHORT, normalize_actions=False)
     obs, _ = env.reset()
     obs, *_ = env.step(policy(obs))
     fresh = fe.ControllerPolicy(PAPER, overrides=SHORT)
@@ -150,17 +156,19 @@ def _episode(env, actions, seed=None):
 
 
 def test_seeding_same_seed_same_episode_and_unseeded_resets_continue_deterministically():
-    """Sensor noise (std 1e-4 rad on q, ...) is drawn from run.seed: the same seed gives the
-    same bits, another seed other bits; reset() after reset(seed=7) uses the next draw of
-    np_random (seeded 7), as gymnasium expects, and a fresh env's first reset() is the file's
-    seed (0)."""
+    """reset(seed=i) is the bench's episode i (its draws and run.seed; sensor noise of std
+    1e-4 rad on q is drawn from run.seed): the same seed gives the same bits, another seed
+    other bits; reset() after reset(seed=7) runs the episode of the next draw of np_random
+    (seeded 7), as gymnasium expects, and a fresh env's first reset() is the scenario as
+    written (the file's seed 0, no draws)."""
     actions = [np.array([0.5, -0.5])] * 20
     a = fe.FjmjEnv(SUITE / "sensor_noise.toml", overrides=SHORT)
     b = fe.FjmjEnv(SUITE / "sensor_noise.toml", overrides=SHORT)
     info_a, ep_a = _episode(a, actions, seed=7)
     info_b, ep_b = _episode(b, actions, seed=7)
     np.testing.assert_array_equal(ep_a, ep_b)
-    assert info_a == info_b == {"seed": 7, "cost": 0.0, "status": "running"}
+    assert info_a == info_b and info_a["episode"] == 7
+    assert (info_a["cost"], info_a["status"], info_a["step"]) == (0.0, "running", 0)
     _, ep_other = _episode(b, actions, seed=8)
     assert not np.array_equal(ep_a, ep_other)
     next_seed = int(np.random.default_rng(7).integers(0, SEED_RANGE))
@@ -168,13 +176,15 @@ def test_seeding_same_seed_same_episode_and_unseeded_resets_continue_determinist
     b.reset(seed=7)
     info_a, ep_a = _episode(a, actions)
     info_b, ep_b = _episode(b, actions)
-    assert info_a["seed"] == info_b["seed"] == next_seed
+    assert info_a["episode"] == info_b["episode"] == next_seed
     np.testing.assert_array_equal(ep_a, ep_b)
     c = fe.FjmjEnv(SUITE / "sensor_noise.toml", overrides=SHORT)
     info_c, ep_c = _episode(c, actions)
-    _, ep_0 = _episode(b, actions, seed=0)
-    assert info_c["seed"] == 0
-    np.testing.assert_array_equal(ep_c, ep_0)
+    _, ep_d = _episode(fe.FjmjEnv(SUITE / "sensor_noise.toml", overrides=SHORT), actions)
+    assert (info_c["seed"], info_c["episode"]) == (0, None)
+    assert c.scenario.overrides == tuple(SHORT)  # as written: no draws
+    np.testing.assert_array_equal(ep_c, ep_d)
+    assert not np.array_equal(ep_c, ep_a)
 
 
 def test_vector_env_async_runs_four_copies_with_equal_results_for_equal_seeds():
@@ -188,7 +198,7 @@ def test_vector_env_async_runs_four_copies_with_equal_results_for_equal_seeds():
     try:
         obs, infos = envs.reset(seed=[7, 7, 8, 8])
         one, _ = single.reset(seed=7)
-        assert infos["seed"].tolist() == [7, 7, 8, 8]
+        assert infos["episode"].tolist() == [7, 7, 8, 8]
         action = np.array([1.0, -1.0])
         for _ in range(5):
             obs, rewards, terminated, truncated, infos = envs.step(np.tile(action, (4, 1)))
@@ -205,20 +215,30 @@ def test_vector_env_async_runs_four_copies_with_equal_results_for_equal_seeds():
 
 
 def test_reward_cost_termination_and_truncation():
-    """reward = -(Σ z1² + 1e-4 Σ u²) at the returned observation's true state; the paper's
-    arm at rest with u = 0 truncates at step 50 (0.05 s) with cost 0; u = 1000 N·m on a
-    rotor of J = 1 kg·m² passes θ̇ = 5 rad/s (its bound) after about 5 ms: cost 1,
-    terminated, and stepping again is refused."""
-    env = fe.FjmjEnv(PAPER, overrides=SHORT)
+    """reward = -dt (w_t Σ (z1/b)² + ρ Σ (u/τ)²) at the returned observation's true state,
+    b = 5 rad (the z1 bound), w_t = 0 before the settle time (25 % of 0.05 s) and 1 from it;
+    the paper's arm at rest with u = 0 truncates at step 50 (0.05 s) with cost 0; u = 1000
+    N·m on a rotor of J = 1 kg·m² passes θ̇ = 5 rad/s (its bound) after about 5 ms: cost 1,
+    terminated, rewarded the penalty -W·dt·(2·50 - k) with W = n(w + ρ), and stepping again is
+    refused. Both are compared to 1 ulp-level rounding (rel 1e-12: a few operations)."""
+    env = fe.FjmjEnv(PAPER, overrides=SHORT, normalize_actions=False)
+    core = env.core
+    assert (core.z1_scale, core.settle) == (5.0, 0.0125)
     env.reset()
     for k in range(50):
         obs, reward, terminated, truncated, info = env.step(np.zeros(2))
-        z1 = env.core.state()[:2] - obs["ref"][0]
-        assert reward == -float(z1 @ z1)
+        z1 = (env.core.state()[:2] - obs["ref"][0]) / 5.0
+        w = 1.0 if (k + 1) * 0.001 >= 0.0125 - 1e-11 else 0.0
+        assert reward == pytest.approx(-0.001 * w * float(z1 @ z1), rel=1e-12, abs=0.0)
+        assert info["reward_tracking"] == pytest.approx(float(z1 @ z1), rel=1e-12)
+        assert (info["reward_control"], info["reward_penalty"], info["step"]) == (0.0, 0.0,
+                                                                                   k + 1)
         if k < 49:
-            assert (terminated, truncated, info) == (False, False,
-                                                     {"cost": 0.0, "status": "running"})
-    assert (terminated, truncated, info) == (False, True, {"cost": 0.0, "status": "completed"})
+            assert (terminated, truncated, info["cost"], info["status"]) == (
+                False, False, 0.0, "running")
+    assert (terminated, truncated, info["cost"], info["status"]) == (False, True, 0.0,
+                                                                    "completed")
+    assert "violation" not in info
     assert obs["time"].tolist() == [0.05]
     with pytest.raises(fe.ResetNeeded) as err:
         env.step(np.zeros(2))
@@ -232,12 +252,15 @@ def test_reward_cost_termination_and_truncation():
         steps += 1
         if terminated or truncated:
             break
-    assert (terminated, truncated, info) == (True, False,
-                                             {"cost": 1.0, "status": "constraint_violated"})
+    assert (terminated, truncated, info["cost"], info["status"]) == (
+        True, False, 1.0, "constraint_violated")
     assert 4 <= steps <= 7
     assert obs["margin"].min() <= 0.0
-    z1 = env.core.state()[:2] - obs["ref"][0]
-    assert reward == -(float(z1 @ z1) + 1e-4 * 1000.0**2)
+    v = info["violation"]
+    assert (v["state"], v["joint"]) == ("x4", 1) and v["margin"] == obs["margin"].min()
+    worst = 2 * (1.0 + fe.CONTROL_WEIGHT)
+    assert reward == info["reward_penalty"] == pytest.approx(
+        -worst * 0.001 * (2 * 50 - (steps - 1)), rel=1e-12)
     with pytest.raises(fe.ResetNeeded) as err:
         env.step(np.zeros(2))
     assert str(err.value).startswith("step(): no running episode, it ended "
@@ -247,12 +270,14 @@ def test_reward_cost_termination_and_truncation():
 def test_divergence_terminates_with_the_previous_observation():
     """With bounds of 1e20 nothing is violated, but MuJoCo refuses |ctrl| > 1e10 (mjMAXVAL):
     u = 1e12 N·m raises mjWARN_BADCTRL once per RK4 stage (4), status diverged, cost 0, the
-    reset observation repeated."""
+    reset observation repeated, the early end's penalty."""
     env = fe.FjmjEnv(PAPER, overrides=[*SHORT, "constraints.lower=1e20",
-                                       "constraints.upper=1e20"])
+                                       "constraints.upper=1e20"], normalize_actions=False)
     first, _ = env.reset()
-    obs, _, terminated, truncated, info = env.step(np.array([1e12, 1e12]))
-    assert (terminated, truncated, info) == (True, False, {"cost": 0.0, "status": "diverged"})
+    obs, reward, terminated, truncated, info = env.step(np.array([1e12, 1e12]))
+    assert (terminated, truncated, info["cost"], info["status"]) == (True, False, 0.0,
+                                                                    "diverged")
+    assert reward == env.core.penalty(0) < 0
     for key in first:
         np.testing.assert_array_equal(obs[key], first[key])
     res = env.core.result()
@@ -265,18 +290,31 @@ def test_normalized_actions_scale_by_the_ctrl_limit():
     env.reset()
     env.step(np.array([0.5, -1.0]))
     assert env.core.result()["u"][0].tolist() == [5.0, -10.0]
-    with pytest.raises(fe.EnvError) as err:
-        fe.FjmjEnv(PAPER, normalize_actions=True)
-    assert str(err.value) == (f"{PAPER}: normalize_actions needs plant.ctrl_limit (N·m per "
-                              "joint, e.g. overrides=['plant.ctrl_limit=[10.0, 10.0]'])")
+    # without plant.ctrl_limit: τ = 5 × the level arm's gravity torques, 5·(m1 + 2 m2)·g·l
+    # and 5·m2·g·l = 147 and 49 N·m for the paper's arm (m = l = 1, g = 9.8), not clipped
+    paper = fe.FjmjEnv(PAPER, overrides=SHORT)
+    np.testing.assert_allclose(paper.core.torque_scale, [147.0, 49.0], rtol=1e-15)
+    paper.reset()
+    paper.step(np.array([1.0, -2.0], dtype=np.float32))
+    np.testing.assert_allclose(paper.core.result()["u"][0], [147.0, -98.0], rtol=1e-15)
 
 
 def test_flat_observation_concatenates_the_dict_in_key_order():
     env = fe.flat(fe.FjmjEnv(PAPER, overrides=SHORT))
     assert env.observation_space.shape == (4 * 2 + 5 * 2 + 1 + 4 * 2,)
+    assert env.observation_space.dtype == np.float32
     obs, _ = env.reset()
     raw = fe.FjmjEnv(PAPER, overrides=SHORT).reset()[0]
-    np.testing.assert_array_equal(obs, np.concatenate([raw[k].ravel() for k in raw]))
+    assert obs.dtype == np.float32
+    np.testing.assert_array_equal(obs, np.concatenate([raw[k].ravel() for k in raw])
+                                  .astype(np.float32))
+    names = env.unwrapped.observation_names
+    assert len(names) == obs.size and len(set(names)) == obs.size
+    assert names[:3] == ["margin.z1[0]", "margin.z1[1]", "margin.dq[0]"]
+    assert names[8:10] == ["ref.x_d[0]", "ref.x_d[1]"] and names[18] == "time"
+    assert names[-1] == "y.dtheta[1]"
+    assert obs[names.index("margin.z1[0]")] == np.float32(raw["margin"][0, 0])
+    assert obs[names.index("y.theta[1]")] == np.float32(raw["y"][5])
 
 
 def test_bad_input_errors():
@@ -302,8 +340,7 @@ def test_bad_input_errors():
     assert str(err.value) == "control_weight: expected a finite number >= 0, got -1.0"
     with pytest.raises(fe.EnvError) as err:
         fe.FjmjEnv(PAPER, render_mode="human")
-    assert str(err.value).startswith("render_mode: fjmj environments render nothing, got "
-                                     "'human'")
+    assert str(err.value) == "render_mode: expected None or 'rgb_array', got 'human'"
     outside = fe.FjmjEnv(PAPER, overrides=["run.x0=[6.0, 0, 0, 0, 0, 0, 0, 0]"])
     with pytest.raises(fe.EnvError) as err:
         outside.reset()
@@ -313,7 +350,7 @@ def test_bad_input_errors():
         outside.step(np.zeros(2))
     assert str(err.value) == ("step(): no running episode, none was started; call reset() "
                               "first")
-    env = fe.FjmjEnv(PAPER, overrides=SHORT)
+    env = fe.FjmjEnv(PAPER, overrides=SHORT, normalize_actions=False)
     with pytest.raises(fe.ResetNeeded) as err:
         env.step(np.zeros(2))
     assert str(err.value) == ("step(): no running episode, none was started; call reset() "
@@ -328,7 +365,8 @@ def test_bad_input_errors():
              ({"u": 1}, "action must be 2 numbers (u in N·m), got dict"),
              ([np.nan, 0.0], "action must be finite numbers (u in N·m), got [nan, 0.0]"),
              ([np.inf, 0.0], "action must be finite numbers (u in N·m), got [inf, 0.0]")]
-    made = gymnasium.make("fjmj/Paper2Link-v0", overrides=SHORT)  # through make's wrappers too
+    made = gymnasium.make("fjmj/Paper2Link-v0", overrides=SHORT,  # through make's wrappers too
+                          normalize_actions=False)
     made.reset()
     for action, message in cases:
         for target in (env, made):
@@ -396,7 +434,8 @@ def test_dm_env_timesteps_discounts_cost_and_seeds():
     step() after LAST starts an episode; episode seeds follow FjmjEnv's sequence."""
     env = fe.DmEnv(SUITE / "sensor_noise.toml", overrides=["run.duration=0.003"], seed=7)
     first = env.reset()
-    assert first.step_type == dm_env.StepType.FIRST and first.observation["cost"] == 0.0
+    assert first.step_type == dm_env.StepType.FIRST and env.extras["cost"] == 0.0
+    assert "cost" not in first.observation
     types = [env.step(np.zeros(2)) for _ in range(3)]
     assert [t.step_type for t in types] == [dm_env.StepType.MID] * 2 + [dm_env.StepType.LAST]
     assert [t.discount for t in types] == [1.0, 1.0, 1.0]
@@ -407,15 +446,19 @@ def test_dm_env_timesteps_discounts_cost_and_seeds():
     obs, info = gym.reset()
     assert env.scenario.run.seed == info["seed"]
     for key in obs:
-        np.testing.assert_array_equal(again.observation[key], obs[key])
-    hard = fe.DmEnv(PAPER, overrides=SHORT)
+        np.testing.assert_array_equal(again.observation[key], obs[key].ravel())
+    hard = fe.DmEnv(PAPER, overrides=SHORT, normalize_actions=False, cost_in_observation=True)
     hard.reset()
     while True:
         step = hard.step(np.array([1000.0, 0.0]))
         if step.last():
             break
-    assert (step.discount, float(step.observation["cost"])) == (0.0, 1.0)
-    assert hard.action_spec() == dm_env.specs.BoundedArray((2,), np.float64, -1000.0, 1000.0)
+    assert (step.discount, float(step.observation["cost"]), hard.extras["cost"]) == (0.0, 1.0,
+                                                                                     1.0)
+    assert hard.extras["status"] == "constraint_violated"
+    spec = hard.action_spec()
+    assert (spec.shape, spec.dtype, spec.minimum.tolist(), spec.maximum.tolist()) == (
+        (2,), np.float32, [-1000.0, -1000.0], [1000.0, 1000.0])
     with pytest.raises(fe.EnvError) as err:
         fe.DmEnv(PAPER, seed=-1)
     assert str(err.value) == "seed: expected an int >= 0 or None, got -1"
@@ -433,12 +476,13 @@ def test_a_copied_env_is_independent(plant, make, how):
     import pickle
 
     overrides = ["run.duration=0.1"]
+    raw = {"normalize_actions": False}
     if make == "gym":
-        env = fe.FjmjEnv(PAPER, overrides=overrides, plant=plant)
+        env = fe.FjmjEnv(PAPER, overrides=overrides, plant=plant, **raw)
     elif make == "gym.make":
-        env = gymnasium.make("fjmj/Paper2Link-v0", overrides=overrides, plant=plant)
+        env = gymnasium.make("fjmj/Paper2Link-v0", overrides=overrides, plant=plant, **raw)
     else:
-        env = fe.DmEnv(PAPER, overrides=overrides, plant=plant)
+        env = fe.DmEnv(PAPER, overrides=overrides, plant=plant, **raw)
     core = env.unwrapped.core if make != "dm_env" else env.core
 
     def step(e, action):
