@@ -93,9 +93,10 @@ test: $(STAMP) vulkan browser egl
 	$(BIN)/python -m pytest -q
 
 # Stable-Baselines3 on the environments (make_vec_env, PPO): not in `make test`, since PyPI's
-# torch is the CUDA build (several GB); this installs SB3 and its torch into the venv first.
+# torch is the CUDA build (several GB; torch 2.13.0 is a CPU build on these machines); this
+# installs SB3 and torch into the venv first.
 test-rl: $(STAMP) egl
-	$(BIN)/pip install -q stable-baselines3
+	$(BIN)/pip install -q torch==2.13.0 stable-baselines3
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_envs_sb3.py
 
 bench: $(STAMP)

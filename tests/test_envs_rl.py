@@ -419,3 +419,39 @@ def test_dm_env_concatenates_and_keeps_cost_and_status_out_of_the_observation():
     assert dm.extras["status"] == "completed" and dm.extras["cost"] == 0.0
     assert set(dm.extras) >= {"reward_tracking", "reward_control", "reward_penalty", "step"}
     assert "cost" not in dm.observation_spec()
+
+
+@pytest.mark.parametrize("env_id", ["fjmj/Paper2Link-v0", "fjmj/SensorNoise-v0"])
+def test_the_compiled_env_step_gives_the_numpy_steps_bits(env_id, monkeypatch):
+    """An episode on the compiled step (`engine.env_step_k`, where numba is installed) and on
+    the numpy path's control step give the same observations, rewards and recorded arrays bit
+    for bit (the same kernels, and the reward's sums in the same order, `env_terms_k`), up to
+    a violation: 300 steps of a constant torque that drives the arm off its bounds."""
+    from fjmj import compiled
+
+    def episode():
+        env = gymnasium.make(env_id)
+        obs, _ = env.reset(seed=3)
+        out = [obs]
+        for _ in range(300):
+            obs, reward, terminated, truncated, info = env.step(np.full(2, 0.4, np.float32))
+            out += [obs, reward, info["cost"], info["status"]]
+            if terminated or truncated:
+                break
+        return env.unwrapped.core, out
+
+    core, fast = episode()
+    assert core._compiled is not None or not compiled.available()
+    monkeypatch.setattr(compiled, "available", lambda: False)
+    slow_core, slow = episode()
+    assert slow_core._compiled is None
+    assert len(fast) == len(slow) and len(fast) > 4
+    for a, b in zip(fast, slow, strict=True):
+        if isinstance(a, dict):
+            for key in a:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        else:
+            assert a == b
+    want, got = slow_core.result(), core.result()
+    for key in want.arrays:
+        np.testing.assert_array_equal(got.arrays[key], want.arrays[key], err_msg=key)

@@ -22,7 +22,10 @@ IDS = ["fjmj/Paper2Link-v0", "fjmj/Saturation-v0"]
 def test_make_vec_env_and_ppo_train(env_id, vec_env_cls):
     """make_vec_env (which passes render_mode="rgb_array") with n = 2 copies of 0.2 s
     episodes (200 steps), flat float32 observations; PPO trains 2048 steps (two rollouts of
-    512 per copy), and every reward it saw is finite and ≤ 0 (the reward is a cost)."""
+    512 per copy): 2048 / 200 = 10 episodes end, counting those cut by the rollouts' end at
+    most 2 fewer, and every episode's return (make_vec_env's Monitor) is finite and ≤ 0 (the
+    reward is a cost; the rollout buffer's rewards are not checked: PPO adds the critic's
+    value of a truncated episode's last state to them)."""
     envs = make_vec_env(env_id, n_envs=2, seed=0, vec_env_cls=vec_env_cls,
                         wrapper_class=fe.flat, env_kwargs={"duration": 0.2})
     try:
@@ -32,7 +35,8 @@ def test_make_vec_env_and_ppo_train(env_id, vec_env_cls):
                     device="cpu", verbose=0)
         model.learn(total_timesteps=2048)
         assert model.num_timesteps >= 2048
-        rewards = model.rollout_buffer.rewards
-        assert np.all(np.isfinite(rewards)) and np.all(rewards <= 0.0)
+        returns = np.array([info["r"] for info in model.ep_info_buffer])
+        assert len(returns) >= 8, len(returns)
+        assert np.all(np.isfinite(returns)) and np.all(returns <= 0.0), returns
     finally:
         envs.close()

@@ -64,7 +64,7 @@ def _dependencies(func: Callable, bind: dict, seen: dict) -> None:
         obj = bind.get(name, func.__globals__.get(name))
         if is_kernel(obj) and obj not in seen.values():
             seen[f"{obj.__module__}.{obj.__qualname__}"] = obj
-            _dependencies(obj, {}, seen)
+            _dependencies(obj, _open_in(obj, bind) or {}, seen)
 
 
 def source_key(func: Callable, bind: dict | None = None) -> str:
@@ -120,13 +120,22 @@ def bound(func: Callable, **names: Callable) -> Callable:
     return kernel(inline=getattr(func, "__fjmj_inline__", False))(copy)
 
 
+def _open_in(func: Callable, bind: dict[str, Callable]) -> dict[str, Callable] | None:
+    """The part of `bind` whose names `func` (a kernel `jit` compiles into another) uses and
+    leaves open (its module binds them to None)."""
+    names = func.__code__.co_names
+    return {k: v for k, v in bind.items() if k in names and func.__globals__.get(k) is None} \
+        or None
+
+
 def jit(func: Callable, *, bind: dict[str, Callable] | None = None) -> Callable:
     """The numba-compiled twin of the kernel `func` (built once per process, cached on disk).
 
     Args:
         func: a kernel.
         bind: kernels to stand for global names that `func` leaves open (the compiled loop's
-            law and plant); each combination is its own twin.
+            law and plant), in `func` and in every kernel it calls that leaves the same names
+            open; each combination is its own twin.
 
     Raises:
         ValueError: `func` is not a kernel.
@@ -145,7 +154,7 @@ def jit(func: Callable, *, bind: dict[str, Callable] | None = None) -> Callable:
     for name in func.__code__.co_names:
         obj = bind.get(name, names.get(name))
         if is_kernel(obj) and obj is not func:
-            names[name] = jit(obj)
+            names[name] = jit(obj, bind=_open_in(obj, bind))
         elif obj is unroll:
             names[name] = numba.literal_unroll
     copy = types.FunctionType(func.__code__, names, func.__name__, func.__defaults__,

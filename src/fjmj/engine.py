@@ -187,10 +187,61 @@ def all_positive_k(a):
     return True
 
 
+@kernel(inline=True)
+def observe_k(k, ideal, noise, resolution, rows, plant, tip_chain, tip, values):
+    """The sensing half of control step k: rows k of x (the plant's state, `read`), y (the
+    sensor model), d (the disturbance, with the tip forces' J_tipᵀ F) and margin; RAN, or
+    BAD_STATE (a non-finite x, no margin written) or VIOLATED. values (4, n) is scratch."""
+    x_all, y_all, ref_all, d_all, f_all = rows[1], rows[2], rows[3], rows[5], rows[6]
+    lower, upper, margin_all, d_signal = rows[7], rows[8], rows[11], rows[13]
+    n = ref_all.shape[2]
+    # Each step's quantities are computed straight into its rows (no temporaries).
+    x = x_all[k]
+    read(plant, x)
+    if ideal:
+        y = y_all[k]
+        for i in range(4 * n):
+            y[i] = x[i]
+    else:
+        measure_into_k(x, noise[k], resolution, y_all[k])
+    d = d_all[k]
+    signal = d_signal[k]
+    if tip:
+        extra = tip_forces_torque_k(tip_chain, x[:n], f_all[k])
+        for i in range(n):
+            d[i] = signal[i] + extra[i]
+    else:
+        for i in range(n):
+            d[i] = signal[i]
+    if not all_finite_k(x):
+        return BAD_STATE
+    margin = margin_all[k]
+    margins_into_k(constrained_quantities_into_k(x, ref_all[k, 0], values), lower[k],
+                   upper[k], margin)
+    if not all_positive_k(margin):
+        return VIOLATED
+    return RAN
+
+
+@kernel(inline=True)
+def actuate_k(k, rows, plant, tip_chain, tip):
+    """The acting half of control step k, with row k of u written: RAN, or BAD_CONTROL (a
+    non-finite u, nothing applied) or WARNED (MuJoCo warned while it advanced)."""
+    x_all, u_all, f_all, d_signal = rows[1], rows[4], rows[6], rows[13]
+    n = u_all.shape[1]
+    u = u_all[k]
+    if not all_finite_k(u):
+        return BAD_CONTROL
+    if advance(plant, u, d_signal[k], f_all[k], x_all[k][:n], tip, tip_chain):
+        return WARNED
+    return RAN
+
+
 @kernel
 def run_steps_k(k0, k1, delay, ideal, noise, resolution, rows, law_params, law_state, table,
                 plant, tip_chain, tip):
-    """Control steps k0..k1-1 (see the module docstring); returns (code, k) where it stopped.
+    """Control steps k0..k1-1 (see the module docstring): `observe_k`, the law, `actuate_k`;
+    returns (code, k) where it stopped.
 
     The law's step kernel and the plant's read and advance kernels are the global names
     `law_step`, `read` and `advance`, bound when the loop is compiled (`compiled.jit`'s
@@ -200,48 +251,76 @@ def run_steps_k(k0, k1, delay, ideal, noise, resolution, rows, law_params, law_s
     are the runner's arrays (the first axis the step); everything that depends only on t is
     already in them. code is RAN (k = k1) or the reason the run stops at step k.
     """
-    t_all, x_all, y_all, ref_all, u_all, d_all, f_all = (rows[0], rows[1], rows[2], rows[3],
-                                                         rows[4], rows[5], rows[6])
-    lower, upper, d_lower, d_upper = rows[7], rows[8], rows[9], rows[10]
-    margin_all, diag_all, d_signal = rows[11], rows[12], rows[13]
-    n = ref_all.shape[2]
-    values = np.empty((4, n))  # the constrained quantities of each step
+    t_all, y_all, ref_all, u_all = rows[0], rows[2], rows[3], rows[4]
+    lower, upper, d_lower, d_upper, diag_all = rows[7], rows[8], rows[9], rows[10], rows[12]
+    values = np.empty((4, ref_all.shape[2]))  # the constrained quantities of each step
     for k in range(k0, k1):
-        # Each step's quantities are computed straight into its rows (no temporaries).
-        x = x_all[k]
-        read(plant, x)
-        if ideal:
-            y = y_all[k]
-            for i in range(4 * n):
-                y[i] = x[i]
-        else:
-            measure_into_k(x, noise[k], resolution, y_all[k])
-        q = x[:n]  # a view: row k of x is not written again
-        d = d_all[k]
-        signal = d_signal[k]
-        if tip:
-            extra = tip_forces_torque_k(tip_chain, q, f_all[k])
-            for i in range(n):
-                d[i] = signal[i] + extra[i]
-        else:
-            for i in range(n):
-                d[i] = signal[i]
-        if not all_finite_k(x):
-            return BAD_STATE, k
-        margin = margin_all[k]
-        margins_into_k(constrained_quantities_into_k(x, ref_all[k, 0], values), lower[k],
-                       upper[k], margin)
-        if not all_positive_k(margin):
-            return VIOLATED, k
-        y_used = y_all[max(k - delay, 0)]
-        u = u_all[k]
-        law_step(t_all[k], y_used, ref_all[k], lower[k], upper[k], d_lower[k], d_upper[k],
-                 table[k], law_params, law_state, u, diag_all[k])
-        if not all_finite_k(u):
-            return BAD_CONTROL, k
-        if advance(plant, u, signal, f_all[k], q, tip, tip_chain):
-            return WARNED, k
+        code = observe_k(k, ideal, noise, resolution, rows, plant, tip_chain, tip, values)
+        if code != RAN:
+            return code, k
+        law_step(t_all[k], y_all[max(k - delay, 0)], ref_all[k], lower[k], upper[k],
+                 d_lower[k], d_upper[k], table[k], law_params, law_state, u_all[k],
+                 diag_all[k])
+        code = actuate_k(k, rows, plant, tip_chain, tip)
+        if code != RAN:
+            return code, k
     return RAN, k1
+
+
+@kernel(inline=True)
+def env_terms_k(x, x_d, u, z1_scale, torque_scale):
+    """The reward's terms of an environment's step: (Σ ((q - x_d)/b)², Σ (u/τ)²), summed over
+    the joints in order, with q = x[:n] (4n,), x_d (n,), u (n,) N·m, b = z1_scale rad and
+    τ = torque_scale (n,) N·m."""
+    tracking = 0.0
+    control = 0.0
+    for i in range(u.shape[0]):
+        z = (x[i] - x_d[i]) / z1_scale
+        v = u[i] / torque_scale[i]
+        tracking += z * z
+        control += v * v
+    return tracking, control
+
+
+@kernel(inline=True)
+def env_torque_k(action, clip, bound, normalize, torque_scale, u):
+    """u (n,) N·m of an environment's action (n,): clipped to ±bound where `clip`, times
+    torque_scale where `normalize`; False (u untouched) when an entry is not finite."""
+    n = u.shape[0]
+    for i in range(n):
+        if not np.isfinite(action[i]):
+            return False
+    for i in range(n):
+        a = action[i]
+        if clip:
+            a = min(max(a, -bound[i]), bound[i])
+        u[i] = a * torque_scale[i] if normalize else a
+    return True
+
+
+@kernel
+def env_step_k(k, action, clip, bound, normalize, ideal, noise, resolution, rows, plant,
+               tip_chain, tip, z1_scale, torque_scale):
+    """An environment's step from its observation at k: row k of u from the action
+    (`env_torque_k`), `actuate_k` of step k, then `observe_k` of step k + 1. Returns (code,
+    the step it stopped at, and the reward's terms `env_terms_k` of the step's observation):
+    (RAN, k + 1, …), or BAD_CONTROL (a non-finite action: nothing done), or the code of step
+    k's acting (at k) or of step k + 1's sensing (at k + 1). The observation is row k + 1, or
+    row k where the step diverged. The plant's `read` and `advance` are bound as for
+    `run_steps_k`."""
+    x_all, ref_all, u_all = rows[1], rows[3], rows[4]
+    if not env_torque_k(action, clip, bound, normalize, torque_scale, u_all[k]):
+        return BAD_CONTROL, k, 0.0, 0.0
+    at = k
+    code = actuate_k(k, rows, plant, tip_chain, tip)
+    if code == RAN:
+        at = k + 1
+        values = np.empty((4, ref_all.shape[2]))
+        code = observe_k(at, ideal, noise, resolution, rows, plant, tip_chain, tip, values)
+    row = at if code == RAN or code == VIOLATED else k
+    tracking, control = env_terms_k(x_all[row], ref_all[row, 0], u_all[k], z1_scale,
+                                    torque_scale)
+    return code, at, tracking, control
 
 
 _MJ_STEP: list = []
@@ -354,6 +433,29 @@ class Loop:
             notify(f"compiled {self.law.name} for {what} in {elapsed:.1f} s (cached for later "
                    "runs)")
         return elapsed, source
+
+
+class EnvStep:
+    """An environment's step compiled (`env_step_k`) on one episode's rows and plant:
+    `step(k)` -> (code, the step it stopped at, tracking, control)."""
+
+    def __init__(self, plant, substeps: int, *, rows: tuple, noise, sensors, tip: bool,
+                 z1_scale: float, torque_scale: np.ndarray, bound: np.ndarray | None,
+                 normalize: bool) -> None:
+        kernels = plant_kernels(plant, substeps)
+        if kernels is None:
+            raise ValueError(f"no compiled path for the plant {type(plant).__name__}")
+        read, advance, plant_tuple = kernels
+        self._fn = compiled.jit(env_step_k, bind={"read": read, "advance": advance})
+        scale = np.ascontiguousarray(torque_scale, dtype=np.float64)
+        self._action = (bound is not None, scale if bound is None else
+                        np.ascontiguousarray(bound, dtype=np.float64), bool(normalize))
+        self._args = (bool(sensors.ideal), noise, np.ascontiguousarray(sensors.step), rows,
+                      plant_tuple, plant_chain(plant), bool(tip), float(z1_scale), scale)
+
+    def step(self, k: int, action: np.ndarray) -> tuple[int, int, float, float]:
+        """Step k with `action` (n,) float64 (`env_step_k`)."""
+        return self._fn(k, action, *self._action, *self._args)
 
 
 def _cache_has_entries(fn) -> bool:

@@ -205,7 +205,7 @@ def run_closed_loop(
         first = (float(arrays["t"][0]), y, arrays["ref"][0],
                  *(arrays[key][0] for key in _BOUND_KEYS[:4])) if steps else None
         check_law(law, steps=steps, n=n, width=diag_flat.shape[1], first=first)
-        rows = (*(arrays[key] for key in _ROW_KEYS), diag_flat, ctx.d_signal)
+        rows = compiled_rows(ctx, diag_flat)
         loop = Loop(law, plant, substeps, rows=rows, noise=noise, sensors=sensors,
                     delay=measurement_delay, tip=ctx.tip)
         plant_kind = "the analytic plant" if isinstance(plant, AnalyticPlant) else "MuJoCo"
@@ -489,27 +489,39 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
 
 def _compiled_chunk(ctx: _Context, loop) -> Chunk:
     """The compiled path: `engine.run_steps_k` over the chunk, statuses decoded here."""
-    from fjmj import engine as eng
-
-    arrays, n = ctx.arrays, ctx.n
 
     def chunk(k0: int, k1: int) -> tuple:
         code, k = loop.run(k0, k1)
-        if code == eng.RAN:
-            return None, "", None, k1
-        t = float(arrays["t"][k])
-        if code == eng.BAD_STATE:
-            return Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1
-        if code == eng.VIOLATED:
-            bounds = Bounds(*(arrays[key][k] for key in _BOUND_KEYS))
-            values = constrained_quantities(arrays["x"][k], arrays["ref"][k, 0], n)
-            return _violated(_violation(arrays["margin"][k], t, values, bounds), k)
-        if code == eng.BAD_CONTROL:
-            return Status.DIVERGED, f"non-finite control at t = {t:.6g} s", None, k + 1
-        warnings = ctx.plant.warnings()
-        return Status.DIVERGED, f"MuJoCo warning {warnings} after t = {t:.6g} s", None, k + 1
+        stop = compiled_stop(ctx, code, k)
+        return (None, "", None, k1) if stop is None else stop
 
     return chunk
+
+
+def compiled_stop(ctx: _Context, code: int, k: int) -> tuple | None:
+    """The stop tuple (status, message, violation, k + 1) of a compiled step's `code` at step
+    k (`engine.RAN` etc.), as the numpy path's `control_step` makes it; None for RAN."""
+    from fjmj import engine as eng
+
+    if code == eng.RAN:
+        return None
+    arrays = ctx.arrays
+    t = float(arrays["t"][k])
+    if code == eng.BAD_STATE:
+        return Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1
+    if code == eng.VIOLATED:
+        bounds = Bounds(*(arrays[key][k] for key in _BOUND_KEYS))
+        values = constrained_quantities(arrays["x"][k], arrays["ref"][k, 0], ctx.n)
+        return _violated(_violation(arrays["margin"][k], t, values, bounds), k)
+    if code == eng.BAD_CONTROL:
+        return Status.DIVERGED, f"non-finite control at t = {t:.6g} s", None, k + 1
+    warnings = ctx.plant.warnings()
+    return Status.DIVERGED, f"MuJoCo warning {warnings} after t = {t:.6g} s", None, k + 1
+
+
+def compiled_rows(ctx: _Context, diag_flat: np.ndarray) -> tuple:
+    """The rows tuple of the compiled kernels (`engine.run_steps_k`) over `ctx`'s arrays."""
+    return (*(ctx.arrays[key] for key in _ROW_KEYS), diag_flat, ctx.d_signal)
 
 
 def _violated(violation: Violation, k: int) -> tuple:

@@ -1,9 +1,10 @@
 """One scenario stepped from outside: episodes, actions, observations, reward and cost.
 
 `EnvCore` is what `FjmjEnv` (Gymnasium) and `DmEnv` (dm_env) both wrap. It runs the control
-step of `fjmj run`'s numpy path (`runner.control_step`) with the action in place of the
-scenario's controller, on the rows of the same preallocated arrays, so an episode is a
-`RunResult` like a run's (`EnvCore.result`).
+step of `fjmj run` with the action in place of the scenario's controller, on the rows of the
+same preallocated arrays, so an episode is a `RunResult` like a run's (`EnvCore.result`): the
+compiled loop's kernels (`engine.env_step_k`: step k's acting, step k + 1's sensing) where
+numba is installed, else the numpy path's (`runner.control_step`); both give the same bits.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from fjmj import runner
+from fjmj.engine import BAD_CONTROL
 from fjmj.errors import UserError
 from fjmj.plant import PLANT_KINDS
 from fjmj.runner import RunResult, Status
@@ -231,6 +233,7 @@ class EnvCore:
         self.steps = round(scen.run.duration / self.control_period)
         self.limit = None if scen.plant.ctrl_limit is None else np.array(scen.plant.ctrl_limit)
         self.normalize = bool(normalize_actions)
+        self._unit = "u / τ, in [-1, 1]" if self.normalize else "u in N·m"
         self.torque_scale = torque_scale(scen)
         if self.normalize:
             self.action_bound = np.ones(self.n)
@@ -281,12 +284,33 @@ class EnvCore:
         state = self.__dict__.copy()
         state.pop("_observe", None)
         state.pop("_actuate", None)
+        state.pop("_compiled", None)
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         if self._ctx is not None:
             self._observe, self._actuate = runner.control_step(self._ctx)
+            self._compiled = self._compiled_step()
+
+    def _compiled_step(self):
+        """The episode's compiled step (`engine.EnvStep`), or None: numba is missing, or
+        the plant has no compiled kernels (the numpy path's control step runs then)."""
+        from fjmj import compiled
+
+        if not compiled.available():
+            return None
+        from fjmj import engine
+
+        if engine.plant_kernels(self.plant, self._ctx.substeps) is None:
+            return None
+        ctx = self._ctx
+        return engine.EnvStep(self.plant, ctx.substeps,
+                              rows=runner.compiled_rows(ctx, self._diag_flat), noise=ctx.noise,
+                              sensors=ctx.sensors, tip=ctx.tip, z1_scale=self.z1_scale,
+                              torque_scale=self.torque_scale,
+                              bound=None if self.limit is None else self.action_bound,
+                              normalize=self.normalize)
 
     @property
     def done(self) -> bool:
@@ -318,13 +342,14 @@ class EnvCore:
         if key != self._plant_key:  # the draws change the robot or the plant: build its own
             self.plant = scen.build_plant(kind=self.plant_kind)
             self._plant_key = key
-        self._ctx, _ = runner.prepare(
+        self._ctx, self._diag_flat = runner.prepare(
             self.plant, None, reference=scen.reference, constraints=scen.constraints,
             disturbance=scen.disturbance(), x0=scen.x0(), duration=scen.run.duration,
             control_period=self.control_period, sensors=scen.sensors,
             tip_force_parts=scen.tip_forces, measurement_delay=scen.run.measurement_delay,
             extra_rows=1)
         self._observe, self._actuate = runner.control_step(self._ctx)
+        self._compiled = self._compiled_step()
         self.k, self.status, self.message, self.violation = 0, RUNNING, "", None
         self._began = time.perf_counter()
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -346,17 +371,28 @@ class EnvCore:
         Raises:
             EnvError: not n finite numbers.
         """
-        unit = "u / τ, in [-1, 1]" if self.normalize else "u in N·m"
-        arr = runner.checked_control(action, self.n, name="action", unit=unit, error=EnvError)
-        if arr.dtype != np.float64:
-            arr = arr.astype(np.float64)  # a float32 action from an agent
-        if not np.all(np.isfinite(arr)):
-            raise EnvError(f"action must be finite numbers ({unit}), got {arr.tolist()}")
+        if type(action) is np.ndarray and action.shape == (self.n,) \
+                and action.dtype.kind == "f":  # an agent's array: the checks below suffice
+            arr = action.astype(np.float64)  # a copy (of a float32 action from an agent, too)
+        else:
+            arr = runner.checked_control(action, self.n, name="action", unit=self._unit,
+                                         error=EnvError).copy()
+        if not np.isfinite(arr).all():
+            raise EnvError(f"action must be finite numbers ({self._unit}), got {arr.tolist()}")
         if self.limit is not None:
-            arr = np.clip(arr, -self.action_bound, self.action_bound)
+            np.minimum(np.maximum(arr, -self.action_bound, out=arr), self.action_bound, out=arr)
         if self.normalize:
-            return arr * self.torque_scale
-        return arr.copy()  # asarray may not copy
+            arr *= self.torque_scale
+        return arr
+
+    def _action(self, action) -> np.ndarray:
+        """`action` as a float64 (n,) array (its shape and type checked as in `torque`; the
+        compiled step checks that it is finite, clips and scales it)."""
+        if type(action) is np.ndarray and action.shape == (self.n,) \
+                and action.dtype.kind == "f":
+            return action.astype(np.float64)
+        return runner.checked_control(action, self.n, name="action", unit=self._unit,
+                                      error=EnvError)
 
     def penalty(self, k: int) -> float:
         """The reward of a step k (from t_k = k·control_period) that ends the episode early:
@@ -389,26 +425,33 @@ class EnvCore:
             EnvError: a bad action (see `torque`).
         """
         assert self._ctx is not None and not self.done, "act() needs a running episode"
-        u = self.torque(action)
         k = self.k
         arrays = self._ctx.arrays
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            stop = self._actuate(k, u, {})
-            row = k
-            if stop is None:
-                stop, y_used, ref, _ = self._observe(k + 1)
-                self.k = k + 1
-                if stop is None or stop[0] == Status.CONSTRAINT_VIOLATED:
-                    row = k + 1
-            if row == k:  # diverged: the last finite observation again
-                y_used, ref = self._y_used(k), arrays["ref"][k]
-            obs = self._observation(row, y_used, ref)
-            z1 = (arrays["x"][row, : self.n] - ref[0]) / self.z1_scale
-            v = u / self.torque_scale
-            tracking, control = float(z1 @ z1), float(v @ v)
-            w = self.tracking_weight if (k + 1) * self.control_period >= self._settle_edge \
-                else self.tracking_weight * self.transient_weight
-            reward = -self.control_period * (w * tracking + self.control_weight * control)
+        if self._compiled is not None:  # u, step k's acting and step k + 1's sensing
+            code, at, tracking, control = self._compiled.step(k, self._action(action))
+            if code == BAD_CONTROL and at == k:  # a non-finite action: nothing was done
+                self.torque(action)  # raises, naming it
+            u = arrays["u"][k]
+            stop = runner.compiled_stop(self._ctx, code, at)
+            self.k = at
+        else:
+            u = self.torque(action)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                stop = self._actuate(k, u, {})
+                if stop is None:
+                    stop = self._observe(k + 1)[0]
+                    self.k = k + 1
+        observed = stop is None or stop[0] == Status.CONSTRAINT_VIOLATED
+        row = k + 1 if self.k == k + 1 and observed else k  # diverged: the last finite one
+        if self._compiled is None:
+            from fjmj.engine import env_terms_k
+
+            tracking, control = env_terms_k(arrays["x"][row], arrays["ref"][row, 0], u,
+                                            self.z1_scale, self.torque_scale)
+        obs = self._observation(row, self._y_used(row), arrays["ref"][row])
+        w = self.tracking_weight if (k + 1) * self.control_period >= self._settle_edge \
+            else self.tracking_weight * self.transient_weight
+        reward = -self.control_period * (w * tracking + self.control_weight * control)
         violated = stop is not None and stop[0] == Status.CONSTRAINT_VIOLATED
         if violated and not self.terminate_on_violation:  # Safety-Gymnasium: the episode goes on
             if self.violation is None:

@@ -224,7 +224,7 @@ def step_info(core: EnvCore, cost: float, terms: dict) -> dict:
     info = {"cost": cost, "status": str(core.status), "step": core.k,
             "reward_tracking": terms["tracking"], "reward_control": terms["control"],
             "reward_penalty": terms["penalty"]}
-    violation = core.last_violation()
+    violation = core.last_violation() if cost else None  # only an observation outside
     if violation is not None:
         info["violation"] = violation
     return info
