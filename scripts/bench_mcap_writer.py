@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 
 from fjmj import runner
 from fjmj.recording import columns, session
-from fjmj.recording.mcap_writer import McapRecorder
+from fjmj.recording.mcap.recorder import McapRecorder
 from fjmj.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,11 +41,11 @@ def main() -> int:
                         help="compress at this level instead of the recorder's ZSTD_LEVEL")
     args = parser.parse_args()
     if args.zstd_level is not None:
-        from fjmj.recording import mcap_writer
+        from fjmj.recording.mcap import recorder
 
-        if not hasattr(mcap_writer, "ZSTD_LEVEL"):
+        if not hasattr(recorder, "ZSTD_LEVEL"):
             parser.error("--zstd-level: this checkout's recorder has a fixed level (3)")
-        mcap_writer.ZSTD_LEVEL = args.zstd_level
+        recorder.ZSTD_LEVEL = args.zstd_level
     scen = load_scenario(args.scenario, overrides=[f"run.duration={args.duration}"])
     result = scen.simulate()
     ctrl = scen.build_controller()

@@ -17,9 +17,10 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from fjmj.params import RobotParams
-from fjmj.recording import columns, foxglove
-from fjmj.recording import messages as pb
-from fjmj.recording.mcap_writer import (
+from fjmj.recording import columns
+from fjmj.recording.mcap import foxglove
+from fjmj.recording.mcap import messages as pb
+from fjmj.recording.mcap.recorder import (
     BLOCK_ENCODING,
     BLOCK_HEADER,
     BLOCK_SCHEMA,

@@ -19,8 +19,8 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from fjmj import cli
 from fjmj.recording import load
-from fjmj.recording import messages as pb
-from fjmj.recording.mcap_writer import PROTO_CHANNELS
+from fjmj.recording.mcap import messages as pb
+from fjmj.recording.mcap.recorder import PROTO_CHANNELS
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "scenarios" / "paper_2link.toml"

@@ -20,8 +20,8 @@ from mcap.writer import Writer
 
 from fjmj import cli
 from fjmj.recording import load, recover
-from fjmj.recording.mcap_reader import Damage, RecordingError
-from fjmj.recording.mcap_writer import BLOCK_ENCODING, BLOCK_HEADER, BLOCK_SCHEMA, BLOCK_TOPIC
+from fjmj.recording.mcap.reader import Damage, RecordingError
+from fjmj.recording.mcap.recorder import BLOCK_ENCODING, BLOCK_HEADER, BLOCK_SCHEMA, BLOCK_TOPIC
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "scenarios" / "paper_2link.toml"
@@ -454,7 +454,7 @@ def test_foreign_metadata_is_refused_in_one_line(run, tmp_path, capsys):
             if where == "load":
                 load(src, allow_damaged=True)
             else:
-                from fjmj.recording.viewer import rrd_from_recording
+                from fjmj.recording.rerun.viewer import rrd_from_recording
 
                 rrd_from_recording(load(src, allow_damaged=True), tmp_path / "x.rrd")
         assert str(err.value) == message
@@ -469,7 +469,7 @@ def test_a_damaged_file_cannot_claim_more_steps_than_its_run_had(run, tmp_path):
     """fjmj.result's n_samples edited upwards in a damaged file (issue 22, item 12: 1e14 of
     them allocated 104 PiB with --allow-damaged): at most the run's duration over its control
     period (3000 here), and never more than a run's memory budget."""
-    from fjmj.recording.mcap_reader import _most_steps
+    from fjmj.recording.mcap.reader import _most_steps
 
     data, _, chunks, _ = run
     edited = _edit_metadata(data, "n_samples", "3000", "9999")

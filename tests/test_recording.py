@@ -19,8 +19,8 @@ from fjmj import dynamics as dyn
 from fjmj.constraints import Bounds
 from fjmj.controllers.paper import LAW, PaperState
 from fjmj.recording import load, recover
-from fjmj.recording import messages as pb
-from fjmj.recording.mcap_reader import RecordingError
+from fjmj.recording.mcap import messages as pb
+from fjmj.recording.mcap.reader import RecordingError
 from fjmj.recording.session import record_scenario
 from fjmj.scenario import load_scenario, parse_scenario
 
@@ -57,7 +57,7 @@ def rich(tmp_path_factory):
 
     from fjmj import runner
     from fjmj.recording import columns
-    from fjmj.recording.mcap_writer import McapRecorder
+    from fjmj.recording.mcap.recorder import McapRecorder
     from fjmj.recording.session import metadata, result_metadata
 
     ctrl = scen.build_controller()
@@ -340,13 +340,13 @@ def _layout(scen):
 def _both(scen, tmp_path, monkeypatch, arrays, blocks, *, display_rate=100.0, view_rate=50.0):
     """The same blocks through McapRecorder and the reference recorder: both files' bytes
     (McapRecorder compressing at mcap.Writer's zstd level)."""
-    from fjmj.recording import mcap_writer
-    from fjmj.recording.mcap_writer import McapRecorder
+    from fjmj.recording.mcap import recorder
+    from fjmj.recording.mcap.recorder import McapRecorder
     from fjmj.recording.session import metadata
 
     from .recording_reference import ReferenceRecorder
 
-    monkeypatch.setattr(mcap_writer, "ZSTD_LEVEL", 3)
+    monkeypatch.setattr(recorder, "ZSTD_LEVEL", 3)
 
     kw = dict(params=scen.params, layout=_layout(scen), control_period=scen.run.control_period,
               display_rate=display_rate, view_rate=view_rate,
@@ -409,7 +409,7 @@ def test_chunked_writer_equals_mcap_writer_call_for_call(tmp_path):
     close by size in the middle of a bulk add."""
     from mcap.writer import CompressionType, Writer
 
-    from fjmj.recording.mcap_file import ChunkedWriter
+    from fjmj.recording.mcap.chunks import ChunkedWriter
 
     rng = np.random.default_rng(3)
     datas = [rng.bytes(int(rng.integers(0, 300))) for _ in range(200)]

@@ -17,7 +17,7 @@ from rerun.chunk import RrdReader
 from fjmj import cli
 from fjmj import kinematics as kin
 from fjmj.recording import load
-from fjmj.recording.viewer import rerun_executable
+from fjmj.recording.rerun.viewer import rerun_executable
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "scenarios" / "paper_2link.toml"
@@ -62,7 +62,7 @@ def test_streamed_blocks_give_the_same_recording(run_dir, tmp_path):
     """RrdWriter fed in uneven blocks (sent at once or gathered) writes the same data as the
     whole run at once."""
     from fjmj.params import paper_2link
-    from fjmj.recording.rerun_writer import RrdWriter, write_rrd
+    from fjmj.recording.rerun.writer import RrdWriter, write_rrd
 
     rec = load(run_dir / "run.mcap")
     result = rec.result
@@ -105,7 +105,7 @@ def test_arrow_columns_equal_rerun_builders(per_row, rows):
     """The columns built straight in Arrow (time series, transforms, arrows) have the
     descriptors, types, offsets and value bits of Rerun's own ``.columns(...).partition(...)``
     (NaN, ±inf, -0.0 and float32 rounding of huge and tiny values included)."""
-    from fjmj.recording.rerun_writer import arrow_columns, scalar_rows
+    from fjmj.recording.rerun.writer import arrow_columns, scalar_rows
 
     rng = np.random.default_rng(rows * 10 + per_row)
     series = [_odd_values(rng, rows) for _ in range(per_row)]
@@ -258,7 +258,7 @@ def test_headless_viewer_screenshot(run_dir, tmp_path):
 def test_the_viewer_opens_paused_at_the_start(run_dir):
     """`fjmj view` pauses the viewer at t = 0 through the viewer API (rerun-sdk 0.45 took the
     play state out of blueprints): left alone, the cursor moves; paused, it stays at 0."""
-    from fjmj.recording import viewer as fv
+    from fjmj.recording.rerun import viewer as fv
 
     port = _free_port()
     cmd = fv.viewer_command(run_dir / "run.rrd", grpc_port=port, headless=True)

@@ -18,7 +18,7 @@ import pytest
 
 from fjmj import cli
 from fjmj.errors import UserError
-from fjmj.recording import viewer
+from fjmj.recording.rerun import viewer
 
 SRC = Path(__file__).resolve().parent.parent / "src"
 
@@ -190,7 +190,7 @@ def test_a_signal_to_view_web_stops_both_servers(tiny_rrd, sig):
     web_sock, web_default = _listener()
     grpc_sock, grpc_default = _listener()
     code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-            "from fjmj.recording import viewer; "
+            "from fjmj.recording.rerun import viewer; "
             f"viewer.WEB_PORT, viewer.GRPC_PORT = {web_default}, {grpc_default}; "
             "from fjmj.cli import main; sys.exit(main(sys.argv[1:]))")
     env = {**os.environ, "PYTHONPATH": str(SRC)}

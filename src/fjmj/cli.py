@@ -328,7 +328,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     import shlex
     import signal
 
-    from fjmj.recording import viewer
+    from fjmj.recording.rerun import viewer
 
     rrd, note = viewer.ensure_rrd(args.path, allow_damaged=args.allow_damaged)
     _warn("view", note)
@@ -373,7 +373,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     """Write the figure set (Figs. 2-7) of a recorded run."""
     from fjmj import plots
     from fjmj.recording import load
-    from fjmj.recording.viewer import find_mcap
+    from fjmj.recording.rerun.viewer import find_mcap
 
     rec = load(find_mcap(args.path), allow_damaged=args.allow_damaged)
     _warn("plot", rec.damage_note)
@@ -384,7 +384,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_recover(args: argparse.Namespace) -> int:
     """Turn a killed run's partial MCAP into a valid, indexed MCAP."""
-    from fjmj.recording.mcap_reader import recover
+    from fjmj.recording.mcap.reader import recover
 
     report = recover(args.file, args.output)
     tail = ("the input was complete" if report.complete
@@ -540,7 +540,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_arguments(p)
     p.set_defaults(func=sweep.cmd_sweep)
 
-    from fjmj.recording import viewer
+    from fjmj.recording.rerun import viewer
 
     damaged_help = ("read an MCAP that fails its CRC checks by skipping the damaged chunks "
                     "(their steps are NaN; a warning says which)")

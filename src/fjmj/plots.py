@@ -132,13 +132,13 @@ def plot_recording(source, outdir: str | Path | None = None, *,
     `fjmj plot`; the paper reproduction draws its figures through it too.
 
     Raises:
-        fjmj.recording.mcap_reader.RecordingError: no such file, not an fjmj recording, or a
+        fjmj.recording.mcap.reader.RecordingError: no such file, not an fjmj recording, or a
             damaged one (unless `allow_damaged`: then the lost steps are gaps).
         UserError: `outdir` is not a folder or cannot be written.
     """
     from fjmj.errors import UserError
     from fjmj.recording import Recording, load
-    from fjmj.recording.viewer import find_mcap
+    from fjmj.recording.rerun.viewer import find_mcap
 
     rec = source if isinstance(source, Recording) else load(find_mcap(source),
                                                             allow_damaged=allow_damaged)

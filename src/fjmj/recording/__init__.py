@@ -4,6 +4,6 @@
 killed run's partial MCAP into a valid, indexed one. See docs/recording.md for every topic.
 """
 
-from fjmj.recording.mcap_reader import Recording, load, recover
+from fjmj.recording.mcap.reader import Recording, load, recover
 
 __all__ = ["Recording", "load", "recover"]

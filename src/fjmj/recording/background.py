@@ -208,8 +208,8 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
             total_steps: int, stale: tuple[Path, ...]) -> bool:
     """Write one recording as the run's messages say, first removing the files `stale`;
     False once the run's process is gone (or the recording failed: the writer then exits)."""
-    from fjmj.recording.mcap_writer import McapRecorder
-    from fjmj.recording.rerun_writer import RrdWriter
+    from fjmj.recording.mcap.recorder import McapRecorder
+    from fjmj.recording.rerun.writer import RrdWriter
 
     writers = []
     mcap_writer = rrd_writer = ending = None

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from fjmj import deps, runner
 from fjmj.recording import background, columns
-from fjmj.recording.mcap_writer import McapRecorder
+from fjmj.recording.mcap.recorder import McapRecorder
 from fjmj.runner import RunResult
 
 #: How `record_scenario` writes: in a forked writer process, or in the run's own process.
@@ -141,10 +141,10 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
     block_time = recorder.block_time if recorder else 0.0
     rrd = None
     if wants_rrd:
-        from fjmj.recording import rerun_writer  # rerun-sdk costs ~0.5 s to import
+        from fjmj.recording.rerun.writer import write_rrd  # rerun-sdk: ~0.5 s to import
 
-        rrd = rerun_writer.write_rrd(result, scen.params, out / "run.rrd", name=scen.name,
-                                     scenario_text=scen.text, view_rate=scen.record.view_rate)
+        rrd = write_rrd(result, scen.params, out / "run.rrd", name=scen.name,
+                        scenario_text=scen.text, view_rate=scen.record.view_rate)
     return RecordedRun(result=result, mcap=mcap, rrd=rrd,
                        record_time=time.perf_counter() - start, block_time=block_time)
 
@@ -173,9 +173,9 @@ def write_recordings(scen, result: RunResult, out: Path, *, outputs: tuple[str, 
             raise
         files["mcap"] = recorder.close(result_metadata(result)).name
     if "rrd" in outputs:
-        from fjmj.recording import rerun_writer  # rerun-sdk costs ~0.5 s to import
+        from fjmj.recording.rerun.writer import write_rrd  # rerun-sdk: ~0.5 s to import
 
-        files["rrd"] = rerun_writer.write_rrd(result, scen.params, out / "run.rrd",
-                                              name=scen.name, scenario_text=scen.text,
-                                              view_rate=scen.record.view_rate).name
+        files["rrd"] = write_rrd(result, scen.params, out / "run.rrd", name=scen.name,
+                                 scenario_text=scen.text,
+                                 view_rate=scen.record.view_rate).name
     return files

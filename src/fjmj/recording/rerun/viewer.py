@@ -25,8 +25,8 @@ from pathlib import Path
 from fjmj import interrupts
 from fjmj.errors import UserError, check_output_path, one_line
 from fjmj.params import RobotParams
-from fjmj.recording.mcap_reader import Recording, RecordingError, load, metadata_number
-from fjmj.recording.mcap_writer import PARTIAL_SUFFIX
+from fjmj.recording.mcap.reader import Recording, RecordingError, load, metadata_number
+from fjmj.recording.mcap.recorder import PARTIAL_SUFFIX
 
 
 def find_mcap(path: str | Path) -> Path:
@@ -62,10 +62,10 @@ def rrd_from_recording(rec: Recording, out: str | Path) -> Path:
     if params.n != rec.result["u"].shape[1]:
         raise RecordingError(f"{rec.path}: the fjmj.run metadata describes {params.n} links, "
                              f"the recorded arrays {rec.result['u'].shape[1]}")
-    from fjmj.recording import rerun_writer  # rerun-sdk takes a second to import
+    from fjmj.recording.rerun.writer import write_rrd  # rerun-sdk takes a second to import
 
-    return rerun_writer.write_rrd(rec.result, params, out, name=rec.name,
-                                  scenario_text=rec.scenario_text, view_rate=view_rate)
+    return write_rrd(rec.result, params, out, name=rec.name, scenario_text=rec.scenario_text,
+                     view_rate=view_rate)
 
 
 def ensure_rrd(path: str | Path, *, allow_damaged: bool = False) -> tuple[Path, str]:

@@ -52,7 +52,7 @@ from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from fjmj.errors import UserError, check_output_path, one_line, umask
 from fjmj.recording import columns
-from fjmj.recording.mcap_writer import (
+from fjmj.recording.mcap.recorder import (
     BLOCK_ENCODING,
     BLOCK_HEADER,
     BLOCK_SCHEMA,

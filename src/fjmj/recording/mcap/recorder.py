@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from fjmj.params import RobotParams
-from fjmj.recording import columns, foxglove, proto_blocks
-from fjmj.recording import messages as pb
-from fjmj.recording.mcap_file import ChunkedWriter
+from fjmj.recording import columns
+from fjmj.recording.mcap import blocks, foxglove
+from fjmj.recording.mcap import messages as pb
+from fjmj.recording.mcap.chunks import ChunkedWriter
 
 BLOCK_TOPIC = "/full_rate"
 BLOCK_SCHEMA = "fjmj.ColumnBlock"
@@ -108,7 +109,7 @@ class McapRecorder:
         self.dt_ns = round(control_period * 1e9)
         self.display_stride = max(1, round(1.0 / (display_rate * control_period)))
         self.view_stride = max(1, round(1.0 / (view_rate * control_period)))
-        self.encoder = proto_blocks.BlockEncoder(
+        self.encoder = blocks.BlockEncoder(
             params, has_d_hat=any(s.key == "diag/d_hat" for s in layout),
             control_period=control_period)
         self._blocks = 0  # block messages written
@@ -122,7 +123,7 @@ class McapRecorder:
             block_schema(layout), separators=(",", ":")).encode())
         self.block_channel = self.writer.register_channel(BLOCK_TOPIC, BLOCK_ENCODING, sid)
         topics = {topic: self._channel(topic, cls) for topic, cls in PROTO_CHANNELS.items()}
-        self.display_channels = np.array([topics[t] for t in proto_blocks.DISPLAY_TOPICS])
+        self.display_channels = np.array([topics[t] for t in blocks.DISPLAY_TOPICS])
         self.tf_channel = topics["/tf"]
         self.writer.add_message(topics["/scene"], log_time=0, publish_time=0,
                                 data=foxglove.arm_scene(params).SerializeToString())

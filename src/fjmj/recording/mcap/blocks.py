@@ -6,7 +6,7 @@ constant strings and ``optional double`` fields. The body is a byte template wit
 a block's slot values are gathered into one (rows, slots) float64 array and copied into the
 templates of all its rows in one numpy assignment, and each message is its row's Timestamp
 bytes followed by its row of the template. The bytes equal ``SerializeToString()`` of the
-message built with the classes of `fjmj.recording.messages` (`tests/test_recording.py` compares
+message built with the classes of `fjmj.recording.mcap.messages` (`tests/test_recording.py` compares
 them over random values, zeros, -0.0 and NaN): fields in number order, doubles as their
 little-endian bits, so NaN stays NaN.
 
@@ -19,13 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from fjmj.params import RobotParams
-from fjmj.recording import foxglove
-from fjmj.recording import messages as pb
+from fjmj.recording.mcap import foxglove
+from fjmj.recording.mcap import messages as pb
 
 #: The display topics, in the order each display row writes them.
 DISPLAY_TOPICS = ("/state", "/reference", "/control", "/disturbance", "/constraints",
                   "/joint_states")
-#: Field names, from the one definition in `fjmj.recording.messages`.
+#: Field names, from the one definition in `fjmj.recording.mcap.messages`.
 STATE_KEYS = pb.field_names("JointVectors")  # q, dq, theta, dtheta
 REFERENCE_KEYS = pb.field_names("Reference")  # x_d … d4x_d
 CONSTRAINED = pb.field_names("Constraints")  # z1, x2, x3, x4

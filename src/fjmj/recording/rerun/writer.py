@@ -21,8 +21,8 @@ import rerun.blueprint as rrb
 from fjmj import kinematics as kin
 from fjmj import mjcf
 from fjmj.params import RobotParams
-from fjmj.recording import foxglove
 from fjmj.recording.columns import PAPER_DIAGNOSTICS, diagnostic_series
+from fjmj.recording.mcap import foxglove
 from fjmj.runner import RunResult
 
 APPLICATION_ID = "fjmj"

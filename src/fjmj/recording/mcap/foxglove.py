@@ -2,7 +2,7 @@
 
 Frames form a chain: world -> link_0 -> link_1 ...; rotor_i hangs off the frame of link_{i-1}
 (world for i = 0), turned by θ_i. The scene is built with Foxglove's own message classes
-(`fjmj.recording.messages`).
+(`fjmj.recording.mcap.messages`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from fjmj import mjcf
 from fjmj.params import RobotParams
-from fjmj.recording import messages as pb
+from fjmj.recording.mcap import messages as pb
 
 
 def y_rotation(angle: np.ndarray) -> np.ndarray:
