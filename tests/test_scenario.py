@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fjmj import cli
-from fjmj.scenario import ScenarioError, load_scenario
+from fjmj.scenario import CHECKED_MODELS, ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "scenarios" / "paper_2link.toml"
@@ -219,19 +219,20 @@ def test_the_first_plant_takes_the_model_the_loader_checked(name):
     import mujoco
 
     scen = load_scenario(SCEN.parent / name)
-    checked = scen.__dict__["_checked_model"]
+    xml = scen.mjcf_xml()
+    checked = CHECKED_MODELS.peek(xml)
     first, second = scen.build_plant(), scen.build_plant()
-    assert first.model is checked and second.model is not checked
-    assert "_checked_model" not in scen.__dict__
-    fresh = _model_bytes(mujoco.MjModel.from_xml_string(scen.mjcf_xml()))
+    assert checked is not None and first.model is checked and second.model is not checked
+    assert CHECKED_MODELS.peek(xml) is None
+    fresh = _model_bytes(mujoco.MjModel.from_xml_string(xml))
     assert _model_bytes(first.model) == fresh == _model_bytes(second.model)
     # An analytic plant leaves it alone; a bench-style [controller] table keeps it.
     analytic = load_scenario(SCEN.parent / name)
     if not np.any(analytic.params.rotor_frictionloss):  # the analytic plant refuses friction
         analytic.build_plant(kind="analytic")
-    assert "_checked_model" in analytic.__dict__
+    assert CHECKED_MODELS.peek(xml) is not None
     tabled = load_scenario(SCEN.parent / name, controller={"kind": "pd_gravity"})
     assert tabled.controller_table == {"kind": "pd_gravity"}
-    kept = tabled.__dict__["_checked_model"]
+    kept = CHECKED_MODELS.peek(xml)
     plant = tabled.build_plant()
-    assert plant.model is kept and _model_bytes(plant.model) == fresh
+    assert kept is not None and plant.model is kept and _model_bytes(plant.model) == fresh

@@ -1,6 +1,6 @@
 """The controller's model error: the robot a controller believes in, drawn from the run's seed.
 
-The plant always keeps the scenario's true parameters. With a `ModelError`, each listed
+The plant always keeps the scenario's true parameters. With a `ModelErrorSpec`, each listed
 parameter of each joint is multiplied by (1 + ε), ε uniform in [-relative, +relative], from a
 generator of its own stream of ``run.seed``; the controller's factory receives that robot.
 """
@@ -21,7 +21,7 @@ _RANGE = {"low": 0.0, "high": 0.9}  # how the scenario loader checks each value
 
 
 @dataclass(frozen=True)
-class ModelError:
+class ModelErrorSpec:
     """Relative half-widths of the uniform error on each parameter (0: exact).
 
     Attributes:
