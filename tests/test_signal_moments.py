@@ -145,3 +145,46 @@ def test_a_signal_as_a_worker_starts(suite, tmp_path, verb):
     while session_processes(proc.pid):
         assert time.monotonic() < deadline, f"left running {session_processes(proc.pid)}"
         time.sleep(0.1)
+
+
+#: Runs fjmj's console script with SIGINT sent to itself at one of the moments between the
+#: command's own handlers: as `main` sets up the command's arguments (before its handlers),
+#: and right after `main` returned (in the exit). CI's seeded tries hit such a moment once:
+#: `interrupts.Signalled` escaped as a traceback with exit 1.
+_IN_A_GAP = """
+import os, signal, sys
+from fjmj import cli
+where = sys.argv.pop(1)
+if where == "set-up":
+    list_ = list
+    def noisy(*args):
+        os.kill(os.getpid(), signal.SIGINT)
+        return list_(*args)
+    cli.list = noisy  # main's `args.argv = list(...)`, between its two try blocks
+else:
+    main = cli.main
+    def then_signalled(*args):
+        code = main(*args)
+        os.kill(os.getpid(), signal.SIGINT)  # the command is over
+        return code
+    cli.main = then_signalled
+sys.argv[0] = "fjmj"
+cli.entry()
+"""
+
+
+@pytest.mark.parametrize("where", ["set-up", "exit"])
+def test_a_signal_between_the_commands_handlers(suite, tmp_path, where):
+    out = tmp_path / "out"
+    command = _command("sweep", suite, out)
+    command[1:3] = ["-c", _IN_A_GAP, where]
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=120,
+                          preexec_fn=default_sigint,
+                          env={**os.environ, "MUJOCO_GL": "disable",
+                               "PYTHONPATH": str(ROOT / "src")})
+    _check("sweep", out, proc.returncode, signal.SIGINT, proc.stderr)  # one line at most
+    if where == "exit":  # the tables were written: 130 (the signal seen) or 0 (ignored)
+        assert proc.returncode in (0, 128 + signal.SIGINT), proc.stderr
+        assert "**Partial**" not in (out / "sweep.md").read_text()
+    else:
+        assert proc.returncode == 128 + signal.SIGINT, proc.stderr

@@ -668,13 +668,18 @@ def entry() -> None:
     from fjmj import interrupts, stdio
 
     interrupts.early()
-    refused = stdio.guard()
-    if refused is not None:
-        print(f"fjmj: error: {refused}", file=sys.stderr)
-        stdio.flush()
-        os._exit(2)
-    interrupts.console()
-    code = main()
+    try:
+        refused = stdio.guard()
+        if refused is not None:
+            print(f"fjmj: error: {refused}", file=sys.stderr)
+            stdio.flush()
+            os._exit(2)
+        interrupts.console()
+        code = main()
+        interrupts.ignore_now()  # the command is over: a later signal changes nothing
+    except KeyboardInterrupt as exc:  # a signal between two of main's own handlers
+        interrupts.ignore_now()
+        code = _interrupted(None, _signalled(exc) or signal.SIGINT)
     others = [t for t in threading.enumerate()
               if t is not threading.current_thread() and not t.daemon]
     if others:

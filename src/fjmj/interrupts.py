@@ -155,7 +155,9 @@ def handled() -> Iterator[Stop]:
             signal.signal(signum, signal.SIG_IGN if _ignoring_at_exit and _console else handler)
 
 
-def _ignore() -> None:
+def ignore_now() -> None:
+    """Ignore SIGINT and SIGTERM from now on (the console script, once its command is over:
+    only the exit is left, whose handlers finish the files)."""
     for signum in SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
 
@@ -169,7 +171,7 @@ def ignore_at_exit() -> None:
     global _ignoring_at_exit
     if not _ignoring_at_exit:
         _ignoring_at_exit = True
-        atexit.register(_ignore)
+        atexit.register(ignore_now)
 
 
 _ignoring_at_exit = False
