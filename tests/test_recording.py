@@ -1,6 +1,7 @@
 """MCAP recording: bit-exact round trip, u recomputed from the file alone, Foxglove topics,
 flush every simulated second, and recovery of a run killed with SIGKILL."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -22,6 +23,7 @@ from fjmj.recording import load, recover
 from fjmj.recording.mcap import messages as pb
 from fjmj.recording.mcap.reader import RecordingError
 from fjmj.recording.session import record_scenario
+from fjmj.recording.writer import Target
 from fjmj.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -505,11 +507,11 @@ def test_writer_process_has_each_block_on_disk_after_sync(tmp_path):
         pytest.skip("no fork here")
     scen = load_scenario(SCEN, overrides=["run.duration=2.5"])
     layout = _layout(scen)
-    mcap = background.McapSpec(path=tmp_path / "run.mcap", params=scen.params, layout=layout,
-                               control_period=1e-3, display_rate=100.0, view_rate=50.0,
-                               metadata=metadata(scen, plant="mujoco"))
+    target = Target(folder=tmp_path, params=scen.params, layout=layout, control_period=1e-3,
+                    display_rate=100.0, view_rate=50.0, metadata=metadata(scen, plant="mujoco"),
+                    name=scen.name, scenario_text=scen.text)
     recorder = background.BackgroundRecorder(layout, block_rows=1000, total_steps=2500,
-                                             mcap=mcap, rrd=None)
+                                             target=target, names=("mcap",))
     seen = []
 
     def spy(arrays, start, stop):
@@ -526,9 +528,9 @@ def test_writer_process_has_each_block_on_disk_after_sync(tmp_path):
     # Blocks larger than a slot go through the pipe instead, one message each.
     other = tmp_path / "big"
     other.mkdir()
-    big = background.McapSpec(**{**mcap.__dict__, "path": other / "run.mcap"})
+    big = dataclasses.replace(target, folder=other)
     recorder = background.BackgroundRecorder(layout, block_rows=300, total_steps=2500,
-                                             mcap=big, rrd=None)
+                                             target=big, names=("mcap",))
     for start, stop in ((0, 1000), (1000, 1200), (1200, 2500)):
         recorder.write_block(result.arrays, start, stop)
     recorder.close(result_metadata(result), result.status, result.message)
@@ -591,14 +593,12 @@ def test_writer_keeps_to_one_core_during_a_run_on_two(tmp_path):
     layout = _layout(scen)
     stale = tmp_path / "run.mcap"
     stale.write_bytes(b"an earlier run")
-    mcap = background.McapSpec(path=stale, params=scen.params, layout=layout,
-                               control_period=1e-3, display_rate=100.0, view_rate=50.0,
-                               metadata=metadata(scen, plant="mujoco"))
-    rrd = background.RrdSpec(path=tmp_path / "run.rrd", params=scen.params,
-                             shapes={s.key: s.shape for s in layout}, dt=1e-3, name=scen.name,
-                             scenario_text=scen.text, view_rate=50.0)
+    target = Target(folder=tmp_path, params=scen.params, layout=layout, control_period=1e-3,
+                    display_rate=100.0, view_rate=50.0, metadata=metadata(scen, plant="mujoco"),
+                    name=scen.name, scenario_text=scen.text)
     recorder = background.BackgroundRecorder(layout, block_rows=1000, total_steps=2500,
-                                             mcap=mcap, rrd=rrd, stale=(stale,))
+                                             target=target, names=("mcap", "rrd"),
+                                             stale=(stale,))
     pid = recorder._writer.process.pid
 
     def masks() -> list[set[int]]:

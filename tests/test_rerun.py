@@ -73,8 +73,8 @@ def test_streamed_blocks_give_the_same_recording(run_dir, tmp_path):
         writer = RrdWriter(tmp_path / f"blocks{batch}.rrd", paper_2link(), shapes=shapes,
                            dt=result.dt, batch_steps=batch, **kw)
         for start, stop in ((0, 333), (333, 1000), (1000, 1013), (1013, result.n_samples)):
-            writer.write_block({k: v[start:stop] for k, v in result.arrays.items()}, start)
-        path = writer.close(result.status, result.message)
+            writer.write_rows({k: v[start:stop] for k, v in result.arrays.items()}, start)
+        path = writer.close({}, result.status, result.message)
         assert _content(path) == _content(whole), batch
 
 

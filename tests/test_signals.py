@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fjmj.recording import background, columns, load
-from fjmj.recording.session import metadata, result_metadata
+from fjmj.recording.session import result_metadata, target
 from fjmj.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -219,12 +219,9 @@ def test_a_block_handed_over_twice_is_written_once(tmp_path):
     controller = scen.build_controller()
     layout = columns.specs(runner.allocate(0, 2, controller.diagnostic_shapes()), 2,
                            controller.diagnostic_units())
-    spec = background.McapSpec(path=tmp_path / "run.mcap", params=scen.params, layout=layout,
-                               control_period=1e-3, display_rate=scen.record.display_rate,
-                               view_rate=scen.record.view_rate,
-                               metadata=metadata(scen, plant="mujoco"))
-    recorder = background.BackgroundRecorder(layout, block_rows=1000, total_steps=3000,
-                                             mcap=spec, rrd=None)
+    recorder = background.BackgroundRecorder(
+        layout, block_rows=1000, total_steps=3000,
+        target=target(scen, tmp_path, layout, plant="mujoco"), names=("mcap",))
     recorder._conn = racy = _InterruptedAfterSend(recorder._conn, 1000)
     result = scen.simulate(on_block=recorder.write_block)
     assert racy.raised

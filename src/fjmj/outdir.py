@@ -26,9 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fjmj.errors import UserError, check_name_length
+from fjmj.recording.writer import files
 
 #: The files a run writes into its folder, summary.json first (the order they are removed in).
-OUTPUTS = ("summary.json", "run.mcap", "run.rrd", "run.mcap.partial", "run.rrd.partial")
+OUTPUTS = ("summary.json", *files())
 FIGURES = "figures"  # the folder of the run's PNGs
 
 

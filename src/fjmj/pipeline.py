@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fjmj import metrics
+from fjmj.recording.writer import WRITERS
 from fjmj.runner import RunResult, Status
 
 #: Every TRACE_STRIDE-th control step goes into trace.npz (the leaderboard's figures).
@@ -122,17 +123,16 @@ def _record(scen, out: Path | None, outputs: tuple[str, ...], *, plant, engine, 
             notify) -> tuple[RunResult, dict, dict]:
     """The run, recorded into `out` as `outputs` ask: (its result, the names of the files
     written, the recording's timings)."""
-    recording = tuple(o for o in outputs if o in ("mcap", "rrd"))
+    recording = tuple(o for o in outputs if o in WRITERS)
+    names = {name: None for name in WRITERS}
     if out is None or not recording:
         result = scen.simulate(plant=plant, progress=progress, engine=engine, notify=notify)
-        return result, {"mcap": None, "rrd": None}, {"recording": 0.0, "recording_close": 0.0}
+        return result, names, {"recording": 0.0, "recording_close": 0.0}
     from fjmj.recording.session import record_scenario
 
     recorded = record_scenario(scen, out, plant=plant, outputs=recording, progress=progress,
                                engine=engine, notify=notify)
-    return (recorded.result,
-            {"mcap": recorded.mcap and recorded.mcap.name,
-             "rrd": recorded.rrd and recorded.rrd.name},
+    return (recorded.result, {**names, **{k: p.name for k, p in recorded.files.items()}},
             {"recording": recorded.block_time + recorded.record_time,
              "recording_close": recorded.record_time})
 

@@ -7,9 +7,10 @@ from pathlib import Path
 import gymnasium
 
 from fjmj.envs.core import EnvCore, EnvError
+from fjmj.recording.writer import WRITERS
 
 #: What an episode can be written as (the recordings of `fjmj run`).
-OUTPUTS = ("mcap", "rrd")
+OUTPUTS = tuple(WRITERS)
 
 
 class RecordEpisode(gymnasium.Wrapper):

@@ -29,7 +29,6 @@ import sys
 import threading
 import time
 import traceback
-from dataclasses import dataclass
 from multiprocessing import reduction
 from multiprocessing import util as mp_util
 from pathlib import Path
@@ -39,6 +38,7 @@ import numpy as np
 from fjmj import forked, stdio
 from fjmj.errors import STORAGE_ERRNOS
 from fjmj.recording import columns
+from fjmj.recording.writer import PARTIAL_SUFFIX, WRITERS, Target
 
 SLOTS = 3  # blocks that can wait for the writer before the loop waits for it
 #: Steps the writer gathers into one ``send_columns`` per .rrd entity (each call has a fixed
@@ -53,32 +53,6 @@ def available() -> bool:
     """Whether a writer process can be forked here (Linux, not from a daemonic process)."""
     return (sys.platform.startswith("linux") and forked.available()
             and hasattr(os, "memfd_create"))
-
-
-@dataclass(frozen=True)
-class McapSpec:
-    """What `McapRecorder` is built from (see its arguments)."""
-
-    path: Path
-    params: object
-    layout: list
-    control_period: float
-    display_rate: float
-    view_rate: float
-    metadata: dict
-
-
-@dataclass(frozen=True)
-class RrdSpec:
-    """What `RrdWriter` is built from (see its arguments)."""
-
-    path: Path
-    params: object
-    shapes: dict
-    dt: float
-    name: str
-    scenario_text: str
-    view_rate: float
 
 
 class WriterError(RuntimeError):
@@ -180,7 +154,7 @@ class _RrdEnding:
             if self.ending is None:
                 self.rrd.abort()
             else:
-                self.path = self.rrd.close(*self.ending)
+                self.path = self.rrd.close({}, *self.ending)
         except BaseException as exc:
             self.error = exc
 
@@ -204,30 +178,30 @@ class _RrdEnding:
             self.rrd.abort()
 
 
-def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
-            total_steps: int, stale: tuple[Path, ...]) -> bool:
+def _record(conn, slots: _Slots, target: Target, names: tuple[str, ...], total_steps: int,
+            stale: tuple[Path, ...]) -> bool:
     """Write one recording as the run's messages say, first removing the files `stale`;
-    False once the run's process is gone (or the recording failed: the writer then exits)."""
-    from fjmj.recording.mcap.recorder import McapRecorder
-    from fjmj.recording.rerun.writer import RrdWriter
+    False once the run's process is gone (or the recording failed: the writer then exits).
 
+    Every format of `names` is opened from `target` (`writer.WRITERS`) and written block by
+    block (`Writer.write_rows`), then closed; the .rrd, which is not crash-safe, instead
+    gathers its blocks while the run sends new ones and sends them when the writer would
+    otherwise wait, and ends on a thread of its own (`_RrdEnding`).
+    """
     writers = []
-    mcap_writer = rrd_writer = ending = None
+    rrd_writer = ending = None
+    streamed = {}  # name -> writer, written block by block
     try:
         _cores(one=True)
         for path in stale:  # (a large file's unlink takes ms: done here, not in the run)
             path.unlink(missing_ok=True)
-        if mcap is not None:
-            mcap_writer = McapRecorder(mcap.path, params=mcap.params, layout=mcap.layout,
-                                       control_period=mcap.control_period,
-                                       display_rate=mcap.display_rate,
-                                       view_rate=mcap.view_rate, metadata=mcap.metadata)
-            writers.append(mcap_writer)
-        if rrd is not None:
-            rrd_writer = RrdWriter(rrd.path, rrd.params, shapes=rrd.shapes, dt=rrd.dt,
-                                   name=rrd.name, scenario_text=rrd.scenario_text,
-                                   view_rate=rrd.view_rate)
-            writers.append(rrd_writer)
+        for name in names:
+            opened = WRITERS[name].open(target)
+            writers.append(opened)
+            if name == "rrd":
+                rrd_writer = opened
+            else:
+                streamed[name] = opened
         busy = 0.0
         written = 0  # steps written so far: a block sent again is not written again
         while True:
@@ -257,8 +231,8 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                             ending = _RrdEnding(rrd_writer)
                             writers[writers.index(rrd_writer)] = ending
                             rrd_writer = None
-                    if mcap_writer is not None:
-                        mcap_writer.write_rows(block, start)
+                    for opened in streamed.values():
+                        opened.write_rows(block, start)
                     written = start + rows
                 if kind == "block":
                     conn.send(("free", slot))
@@ -279,11 +253,13 @@ def _record(conn, slots: _Slots, mcap: McapSpec | None, rrd: RrdSpec | None,
                     writers[writers.index(rrd_writer)] = ending
                 if ending is not None:
                     ending.close(status, text)
-                mcap_path = mcap_writer.close(result_metadata) if mcap_writer else None
-                paths = (mcap_path, ending.join() if ending else None)
+                paths = {name: opened.close(result_metadata, status, text)
+                         for name, opened in streamed.items()}
+                if ending is not None:
+                    paths["rrd"] = ending.join()
                 writers.clear()
                 busy += time.perf_counter() - began
-                conn.send(("closed", *paths, busy))
+                conn.send(("closed", paths, busy))
                 return True
             else:  # abort
                 for writer in writers:
@@ -326,12 +302,13 @@ def _serve(conn) -> None:
             return
         if message[0] != "open":  # "quit": every file is closed (or aborted) by now
             _exit_now()
-        _, layout, rows, mcap, rrd, total_steps, stale, new_memory = message
+        _, layout, rows, target, names, total_steps, stale, new_memory = message
         if new_memory:
             fd = reduction.recv_handle(conn)
             memory = _shared(fd)
             os.close(fd)
-        going_on = _record(conn, _Slots(layout, rows, memory), mcap, rrd, total_steps, stale)
+        going_on = _record(conn, _Slots(layout, rows, memory), target, names, total_steps,
+                           stale)
         if not going_on:
             return
 
@@ -445,7 +422,7 @@ atexit.register(_stop_all)
 
 
 class BackgroundRecorder:
-    """The run's MCAP and/or .rrd, written by a writer process.
+    """The run's recordings, written by a writer process.
 
     Args:
         layout: the column layout of the run's arrays.
@@ -454,15 +431,15 @@ class BackgroundRecorder:
         stale: files the writer removes before it writes anything (an earlier run's
             recording in the same folder); they are gone once the writer has read the first
             block, and before `close` returns.
-        mcap: the MCAP to write (None: none).
-        rrd: the .rrd to write (None: none).
+        target: what the writers are opened from.
+        names: the formats to write (`writer.WRITERS`).
     """
 
     def __init__(self, layout: list[columns.ArraySpec], *, block_rows: int, total_steps: int,
-                 mcap: McapSpec | None, rrd: RrdSpec | None,
+                 target: Target, names: tuple[str, ...],
                  stale: tuple[Path, ...] = ()) -> None:
         self.layout = layout
-        self.mcap, self.rrd = mcap, rrd
+        self.target, self.names = target, tuple(names)
         self.block_time = 0.0  # s, wall time of write_block in the run's process
         self.writer_time = 0.0  # s, the writer's busy time (known after close)
         self._free = list(range(SLOTS))
@@ -482,8 +459,8 @@ class BackgroundRecorder:
                                   f"the recorder's shared memory ({needed} bytes)") from None
                 writer.memory = _shared(fd)
             self.slots = _Slots(layout, block_rows, writer.memory)
-            self._conn.send(("open", layout, block_rows, mcap, rrd, total_steps, tuple(stale),
-                             fd is not None))
+            self._conn.send(("open", layout, block_rows, target, self.names, total_steps,
+                             tuple(stale), fd is not None))
             if fd is not None:
                 reduction.send_handle(self._conn, fd, writer.process.pid)
                 os.close(fd)
@@ -545,9 +522,9 @@ class BackgroundRecorder:
             pass
 
     def close(self, result_metadata: dict[str, str], status: str,
-              message: str) -> tuple[Path | None, Path | None]:
-        """Finish both files (the MCAP with `result_metadata`, the .rrd's scenario text with
-        `status` and `message`); their paths."""
+              message: str) -> dict[str, Path]:
+        """Finish every file with the run's outcome (`Writer.close`); their paths, by
+        format."""
         self._conn.send(("close", result_metadata, str(status), message))
         while True:
             reply = self._receive(wait=True)
@@ -555,8 +532,8 @@ class BackgroundRecorder:
                 break
         self.slots = None
         _release(self._writer, healthy=True)
-        _, mcap, rrd, self.writer_time = reply
-        return mcap, rrd
+        _, paths, self.writer_time = reply
+        return paths
 
     def abort(self) -> None:
         """Stop the recording: the MCAP stays ``.partial`` (recoverable), the .rrd is removed.
@@ -577,6 +554,7 @@ class BackgroundRecorder:
             self.slots = None
             if self._writer in _ALL:
                 _release(self._writer, healthy=healthy)
-            if not healthy and self.rrd is not None:  # a writer stopped before it removed it
-                partial = Path(self.rrd.path)
-                partial.with_name(partial.name + ".partial").unlink(missing_ok=True)
+            for name in self.names if not healthy else ():  # a writer stopped before it
+                if not WRITERS[name].recoverable:  # removed a file no one can recover
+                    (self.target.folder / (WRITERS[name].file + PARTIAL_SUFFIX)).unlink(
+                        missing_ok=True)

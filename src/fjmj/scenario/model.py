@@ -18,6 +18,7 @@ from fjmj.controllers import ControllerSpec, plugins
 from fjmj.model_error import ModelErrorSpec
 from fjmj.params import RobotParams
 from fjmj.plant import PLANT_KINDS, make_plant
+from fjmj.recording.writer import WRITERS
 from fjmj.scenario.checks import check_plant_kind, checked_model, divides_control_rate
 from fjmj.scenario.model_cache import CHECKED_MODELS
 from fjmj.scenario.toml import shown
@@ -31,7 +32,7 @@ MIN_TIMESTEP = 1e-9
 MAX_TIMESTEP = 0.1
 
 #: What `fjmj run` can write besides summary.json (always written).
-OUTPUTS = ("mcap", "rrd", "figures")
+OUTPUTS = (*WRITERS, "figures")
 
 
 def _at_least_min_timestep(value: float, context: Mapping[str, Any], given: bool) -> str | None:

@@ -23,6 +23,7 @@ from fjmj.recording import columns
 from fjmj.recording.mcap import blocks, foxglove
 from fjmj.recording.mcap import messages as pb
 from fjmj.recording.mcap.chunks import ChunkedWriter
+from fjmj.recording.writer import PARTIAL_SUFFIX
 
 BLOCK_TOPIC = "/full_rate"
 BLOCK_SCHEMA = "fjmj.ColumnBlock"
@@ -30,7 +31,6 @@ BLOCK_ENCODING = "fjmj.f64le-columns"  # custom: header + column-major float64 (
 BLOCK_HEADER = struct.Struct("<QII")  # first step index, rows, columns
 CHUNK_SIZE = 64 * 1024 * 1024  # bytes; large, so chunks end only where the recorder flushes
 ZSTD_LEVEL = -1  # zstd fast level: float64 columns compress 2.0x (level 3: 2.15x), 1/4 of the CPU
-PARTIAL_SUFFIX = ".partial"
 
 
 def block_schema(layout: list[columns.ArraySpec]) -> dict:
@@ -171,9 +171,10 @@ class McapRecorder:
         """The steps in start..stop-1 that are multiples of `stride` (int64)."""
         return np.arange(-(-start // stride) * stride, stop, stride, dtype=np.int64)
 
-    def close(self, result_metadata: dict[str, str]) -> Path:
-        """Write the run's outcome, finish the indexed file and rename it to `path`."""
-        self.writer.add_metadata("fjmj.result", result_metadata)
+    def close(self, meta: dict[str, str], status: str = "", message: str = "") -> Path:
+        """Write the run's outcome (the ``fjmj.result`` record `meta`, which holds the status
+        and message), finish the indexed file and rename it to `path`."""
+        self.writer.add_metadata("fjmj.result", meta)
         self.writer.finish()
         self._file.flush()
         self._syncer.stop()

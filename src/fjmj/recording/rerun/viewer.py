@@ -26,7 +26,7 @@ from fjmj import interrupts
 from fjmj.errors import UserError, check_output_path, one_line
 from fjmj.params import RobotParams
 from fjmj.recording.mcap.reader import Recording, RecordingError, load, metadata_number
-from fjmj.recording.mcap.recorder import PARTIAL_SUFFIX
+from fjmj.recording.writer import PARTIAL_SUFFIX
 
 
 def find_mcap(path: str | Path) -> Path:

@@ -23,6 +23,7 @@ from fjmj import mjcf
 from fjmj.params import RobotParams
 from fjmj.recording.columns import PAPER_DIAGNOSTICS, diagnostic_series
 from fjmj.recording.mcap import foxglove
+from fjmj.recording.writer import PARTIAL_SUFFIX
 from fjmj.runner import RunResult
 
 APPLICATION_ID = "fjmj"
@@ -278,12 +279,12 @@ def blueprint(panels: dict[str, list[str]], reach: float) -> rrb.Blueprint:
 class RrdWriter:
     """Streams the Rerun recording of one run to ``path``.partial, block by block.
 
-    The blueprint and the static parts go first; `write_block` sends a block's time series
+    The blueprint and the static parts go first; `write_rows` sends a block's time series
     (full rate) and 3D arm (view rate) with ``send_columns``, and Rerun's own threads encode
     and write them; `close` adds the scenario text with the run's status, flushes and renames
     the file to `path`. The same rows in one block or in many give the same recording. Each
     ``send_columns`` has a fixed cost, so blocks can be gathered (`add`) and sent together
-    (`send`): `write_block` sends once `batch_steps` steps are waiting.
+    (`send`): `write_rows` sends once `batch_steps` steps are waiting.
 
     Args:
         path: the .rrd to write.
@@ -293,14 +294,14 @@ class RrdWriter:
         name: the scenario's name (the recording id is ``fjmj-<name>``).
         scenario_text: the scenario TOML, shown beside the 3D view.
         view_rate: Hz, the rate of the 3D view.
-        batch_steps: steps gathered before `write_block` sends them (0: send every block).
+        batch_steps: steps gathered before `write_rows` sends them (0: send every block).
     """
 
     def __init__(self, path: str | Path, params: RobotParams, *,
                  shapes: dict[str, tuple[int, ...]], dt: float, name: str, scenario_text: str,
                  view_rate: float, batch_steps: int = 0) -> None:
         self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.partial = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
         self.params, self.n, self.name, self.text = params, params.n, name, scenario_text
         self.dt_ns = round(dt * 1e9)
         self.stride = max(1, round(1.0 / (view_rate * dt)))
@@ -323,7 +324,7 @@ class RrdWriter:
             rec.log(panel.entity, rr.SeriesLines(names=panel.names, colors=panel.colors,
                                                  widths=panel.widths), static=True)
 
-    def write_block(self, block: dict[str, np.ndarray], start: int) -> None:
+    def write_rows(self, block: dict[str, np.ndarray], start: int) -> None:
         """Send a block whose arrays hold steps start, start + 1, … (once `batch_steps` steps
         are waiting, with the blocks added before it)."""
         if not self._waiting and len(block["t"]) >= self.batch_steps:
@@ -423,9 +424,9 @@ class RrdWriter:
                              "arrows", n, origins=joints[:, 1:].reshape(-1, 3),
                              vectors=(FORCE_ARROW_SCALE * f_tip).reshape(-1, 3)))
 
-    def close(self, status: str, message: str) -> Path:
+    def close(self, meta: dict[str, str], status: str, message: str) -> Path:
         """Add the scenario text with the run's `status` and `message`, finish the file and
-        rename it to `path`."""
+        rename it to `path` (`meta`, the MCAP's result record, is not part of the .rrd)."""
         self.send()
         self.rec.log("/scenario", rr.TextDocument(
             f"# {self.name}\n\nstatus: **{status}**: {message}\n\n```toml\n{self.text}\n```\n",
@@ -467,8 +468,8 @@ def write_rrd(result: RunResult, params: RobotParams, path: str | Path, *, name:
                        view_rate=view_rate)
     try:
         if result.n_samples:
-            writer.write_block(result.arrays, 0)
+            writer.write_rows(result.arrays, 0)
     except BaseException:
         writer.abort()
         raise
-    return writer.close(result.status, result.message)
+    return writer.close({}, result.status, result.message)
