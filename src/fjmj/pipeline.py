@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fjmj import metrics
-from fjmj.recording.writer import WRITERS
+from fjmj.recording.writer import WRITERS, formats
 from fjmj.runner import RunResult, Status
 
 #: Every TRACE_STRIDE-th control step goes into trace.npz (the leaderboard's figures).
@@ -72,80 +72,56 @@ def run(scen, out: str | Path | None, *, outputs: tuple[str, ...] | None = None,
         interrupts.Interrupted: a signal before the loop started.
         KeyboardInterrupt: an interrupted run, with `finish_interrupted` False.
     """
-    from fjmj import figure_process
-
-    outputs = tuple(scen.record.outputs if outputs is None else outputs)
-    if out is None:
-        outputs = ()
-    # Forked first (a small process yet): it imports matplotlib on the other core while this
-    # one starts the run.
-    with figure_process.started("figures" in outputs) as drawer:
-        if not claim or out is None:
-            return _run(scen, None if out is None else Path(out), outputs, drawer, plant=plant,
-                        engine=engine, progress=progress, notify=notify, timings=timings,
-                        trace=trace, finish_interrupted=finish_interrupted)
-        return _claimed(scen, Path(out), outputs, drawer, plant=plant, engine=engine,
-                        progress=progress, notify=notify, timings=timings, trace=trace,
-                        finish_interrupted=finish_interrupted)
-
-
-def _claimed(scen, out: Path, outputs, drawer, *, timings: bool, trace: bool,
-             finish_interrupted: bool, **options) -> Finished:
-    """`_run` in the folder `out` claimed (`outdir.claim`); a run whose loop never ran
-    leaves the folder as it found it (removed if it made it)."""
-    from fjmj import interrupts, outdir
+    from fjmj import figure_process, interrupts, outdir
     from fjmj.errors import UserError
 
-    existed = out.exists()
-    with outdir.claim(out) as folder:
+    outputs = tuple(scen.record.outputs if outputs is None else outputs)
+    folder = None if out is None else Path(out)
+    if folder is None:
+        outputs = ()
+    claim = claim and folder is not None
+    # Forked first (a small process yet): it imports matplotlib on the other core while this
+    # one starts the run.
+    with figure_process.started("figures" in outputs) as drawer, \
+            contextlib.ExitStack() as claimed:
+        if claim:
+            existed = folder.exists()
+            folder = claimed.enter_context(outdir.claim(folder))
         began = time.perf_counter()
         try:
-            ran = _record(scen, folder, outputs, **options)
+            result, files, record_times = _record(scen, folder, outputs, plant=plant,
+                                                  engine=engine, progress=progress,
+                                                  notify=notify)
         except (interrupts.Interrupted, UserError):  # the loop never ran: nothing is kept
-            outdir.clear(folder)
-            if not existed:
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
+            if claim:
+                outdir.clear(folder)
+                if not existed:
+                    with contextlib.suppress(OSError):
+                        folder.rmdir()
             raise
-        return _finished(scen, folder, outputs, drawer, ran, began=began, timings=timings,
-                         trace=trace, finish_interrupted=finish_interrupted)
-
-
-def _run(scen, out: Path | None, outputs: tuple[str, ...], drawer, *, timings: bool,
-         trace: bool, finish_interrupted: bool, **options) -> Finished:
-    began = time.perf_counter()
-    ran = _record(scen, out, outputs, **options)
-    return _finished(scen, out, outputs, drawer, ran, began=began, timings=timings,
-                     trace=trace, finish_interrupted=finish_interrupted)
+        if result.status == Status.INTERRUPTED and not finish_interrupted:
+            raise KeyboardInterrupt
+        times = {"compile": result.compile_time, "compile_source": result.compile_source,
+                 "loop": result.wall_time, **record_times} if timings else None
+        return _finish(scen, result, folder, outputs, files, drawer, began=began, times=times,
+                       trace=trace)
 
 
 def _record(scen, out: Path | None, outputs: tuple[str, ...], *, plant, engine, progress,
             notify) -> tuple[RunResult, dict, dict]:
     """The run, recorded into `out` as `outputs` ask: (its result, the names of the files
-    written, the recording's timings)."""
-    recording = tuple(o for o in outputs if o in WRITERS)
+    written, by format, the recording's timings)."""
     names = {name: None for name in WRITERS}
-    if out is None or not recording:
+    if out is None or not formats(outputs):
         result = scen.simulate(plant=plant, progress=progress, engine=engine, notify=notify)
         return result, names, {"recording": 0.0, "recording_close": 0.0}
     from fjmj.recording.session import record_scenario
 
-    recorded = record_scenario(scen, out, plant=plant, outputs=recording, progress=progress,
+    recorded = record_scenario(scen, out, plant=plant, outputs=outputs, progress=progress,
                                engine=engine, notify=notify)
     return (recorded.result, {**names, **{k: p.name for k, p in recorded.files.items()}},
             {"recording": recorded.block_time + recorded.record_time,
              "recording_close": recorded.record_time})
-
-
-def _finished(scen, out: Path | None, outputs, drawer, ran: tuple, *, began: float,
-              timings: bool, trace: bool, finish_interrupted: bool) -> Finished:
-    result, files, record_times = ran
-    if result.status == Status.INTERRUPTED and not finish_interrupted:
-        raise KeyboardInterrupt
-    times = {"compile": result.compile_time, "compile_source": result.compile_source,
-             "loop": result.wall_time, **record_times} if timings else None
-    return _finish(scen, result, out, outputs, files, drawer, began=began, times=times,
-                   trace=trace)
 
 
 def write(scen, result: RunResult, out: str | Path, *, outputs: tuple[str, ...],

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from fjmj import deps, runner
 from fjmj.recording import background, columns
-from fjmj.recording.writer import WRITERS, Target, files
+from fjmj.recording.writer import WRITERS, Target, files, formats
 from fjmj.runner import RunResult
 
 #: How `record_scenario` writes: in a forked writer process, or in the run's own process.
@@ -75,6 +75,45 @@ def target(scen, out: Path, layout: list, *, plant: str) -> Target:
                   scenario_text=scen.text)
 
 
+class InProcess:
+    """The writers of `names`, opened from `target`, in this process: the same calls as a
+    `background.BackgroundRecorder` (`write_block` is the runner's block callback)."""
+
+    def __init__(self, names: tuple[str, ...], target: Target) -> None:
+        self.writers = {}
+        self.closed: dict[str, Path] = {}
+        self.block_time = 0.0  # s, wall time of write_block
+        try:
+            for name in names:
+                self.writers[name] = WRITERS[name].open(target)
+        except BaseException:
+            self.abort()
+            raise
+
+    def write_block(self, arrays: dict, start: int, stop: int) -> None:
+        """Write rows start..stop-1 of every array into every file."""
+        import time
+
+        began = time.perf_counter()
+        block = {key: arr[start:stop] for key, arr in arrays.items()}
+        for each in self.writers.values():
+            each.write_rows(block, start)
+        self.block_time += time.perf_counter() - began
+
+    def close(self, meta: dict[str, str], status: str, message: str) -> dict[str, Path]:
+        """Finish every file (`Writer.close`); their paths, by format."""
+        for name, each in self.writers.items():
+            if name not in self.closed:
+                self.closed[name] = each.close(meta, status, message)
+        return dict(self.closed)
+
+    def abort(self) -> None:
+        """Abort every file not closed yet."""
+        for name, each in self.writers.items():
+            if name not in self.closed:
+                each.abort()
+
+
 def record_scenario(scen, out: str | Path, *, plant: str | None = None,
                     outputs: tuple[str, ...] | None = None,
                     progress: Callable[[float], None] | None = None,
@@ -87,106 +126,79 @@ def record_scenario(scen, out: str | Path, *, plant: str | None = None,
     `engine` and `notify` go to `runner.run_closed_loop` (None: compiled where it exists).
     `writer`: "process" (a forked writer process encodes and writes each block on another
     core while the loop runs on, `background.BackgroundRecorder`) or "inline" (each block in
-    this process); None: "process" where a process can be forked (`background.available`).
-    Both write the same files.
+    this process, `InProcess`); None: "process" where a process can be forked
+    (`background.available`). Both write the same files.
     """
     import time
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    outputs = scen.record.outputs if outputs is None else outputs
     if writer not in (None, *MODES):
         raise ValueError(f"writer: expected one of {MODES}, got {writer!r}")
-    names = tuple(name for name in WRITERS if name in outputs)
+    names = formats(scen.record.outputs if outputs is None else outputs)
     # A stale recording of an earlier run in the same folder must not pass for this one: the
     # writer process removes it before it writes (here, if there is none).
     stale = tuple(out / name for name in files())
-    background_recorder = None
-    inline: dict = {}  # format -> its writer, in this process
-    spent = [0.0]  # s, the inline writers' time in the loop
-    on_block = None
+    recorder = None
+    in_process = (writer or ("process" if background.available() else "inline")) == "inline"
+    if not names or in_process:
+        for path in stale:
+            path.unlink(missing_ok=True)
     if names:
         controller = scen.build_controller()
         layout = columns.specs(runner.allocate(0, scen.params.n,
                                                controller.diagnostic_shapes()),
                                scen.params.n, controller.diagnostic_units())
         opened = target(scen, out, layout, plant=plant or scen.plant.kind)
-    if names and (writer or ("process" if background.available() else "inline")) == "process":
-        control_period = scen.run.control_period
-        background_recorder = background.BackgroundRecorder(
-            layout, block_rows=max(1, round(1.0 / control_period)),
-            total_steps=round(scen.run.duration / control_period), target=opened, names=names,
-            stale=stale)
-        on_block = background_recorder.write_block
-    else:
-        for path in stale:
-            path.unlink(missing_ok=True)
-        inline = {name: WRITERS[name].open(opened) for name in names}
-
-        def on_block(arrays: dict, start: int, stop: int) -> None:
-            began = time.perf_counter()
-            block = {key: arr[start:stop] for key, arr in arrays.items()}
-            for each in inline.values():
-                each.write_rows(block, start)
-            spent[0] += time.perf_counter() - began
-
+        if in_process:
+            recorder = InProcess(names, opened)
+        else:
+            control_period = scen.run.control_period
+            recorder = background.BackgroundRecorder(
+                layout, block_rows=max(1, round(1.0 / control_period)),
+                total_steps=round(scen.run.duration / control_period), target=opened,
+                names=names, stale=stale)
     try:
         result = scen.simulate(plant=plant, progress=progress,
-                               on_block=on_block if names else None, engine=engine,
+                               on_block=recorder and recorder.write_block, engine=engine,
                                notify=notify)
     except BaseException:
-        for each in inline.values():
-            each.abort()
-        if background_recorder is not None:
-            background_recorder.abort()
+        if recorder is not None:
+            recorder.abort()
         raise
     start = time.perf_counter()
-    meta = result_metadata(result)
-    if background_recorder is not None:
-        try:
-            paths = background_recorder.close(meta, result.status, result.message)
-        except BaseException:
-            background_recorder.abort()
-            raise
-        return RecordedRun(result=result, files=paths, record_time=time.perf_counter() - start,
-                           block_time=background_recorder.block_time)
-    paths = {}
+    if recorder is None:
+        return RecordedRun(result=result, files={}, record_time=0.0)
     try:
-        for name, each in inline.items():
-            paths[name] = each.close(meta, result.status, result.message)
+        paths = recorder.close(result_metadata(result), result.status, result.message)
     except BaseException:
-        for name, each in inline.items():
-            if name not in paths:
-                each.abort()
+        recorder.abort()
         raise
     return RecordedRun(result=result, files=paths, record_time=time.perf_counter() - start,
-                       block_time=spent[0])
+                       block_time=recorder.block_time)
 
 
 def write_recordings(scen, result: RunResult, out: Path, *, outputs: tuple[str, ...],
                      records: dict[str, dict[str, str]] | None = None) -> dict:
     """Write the recordings among `outputs` (`writer.WRITERS`; others are left to the
     caller) of a finished run of `scen` from its arrays, in this process, as `record_scenario`
-    writes them; `records` adds to the MCAP's metadata records (record name -> its entries).
-    Returns the names written, by format (None: not written)."""
-    names = tuple(name for name in WRITERS if name in outputs)
+    writes them (`InProcess`, one simulated second a block); `records` adds to the MCAP's
+    metadata records (record name -> its entries). Returns the names written, by format
+    (None: not written)."""
+    names = formats(outputs)
     written: dict = {name: None for name in WRITERS}
     if not names:
         return written
     opened = target(scen, out, columns.specs(result.arrays, scen.params.n), plant=result.plant)
     for record, entries in (records or {}).items():
         opened.metadata.setdefault(record, {}).update(entries)
-    block = max(1, round(1.0 / result.dt))  # one simulated second, as `record_scenario`
-    meta = result_metadata(result)
-    for name in names:
-        each = WRITERS[name].open(opened)
-        try:
-            for start in range(0, result.n_samples, block):
-                stop = min(result.n_samples, start + block)
-                each.write_rows({key: arr[start:stop] for key, arr in result.arrays.items()},
-                                start)
-        except BaseException:
-            each.abort()
-            raise
-        written[name] = each.close(meta, result.status, result.message).name
-    return written
+    recorder = InProcess(names, opened)
+    block = max(1, round(1.0 / result.dt))
+    try:
+        for start in range(0, result.n_samples, block):
+            recorder.write_block(result.arrays, start, min(result.n_samples, start + block))
+        paths = recorder.close(result_metadata(result), result.status, result.message)
+    except BaseException:
+        recorder.abort()
+        raise
+    return {**written, **{name: path.name for name, path in paths.items()}}

@@ -113,3 +113,8 @@ def files() -> tuple[str, ...]:
     """Every file the writers may leave in a run's folder: each format's, and its partial."""
     return tuple(name for fmt in WRITERS.values()
                  for name in (fmt.file, fmt.file + PARTIAL_SUFFIX))
+
+
+def formats(outputs) -> tuple[str, ...]:
+    """The formats among `outputs` (``[record] outputs`` entries), in `WRITERS`' order."""
+    return tuple(name for name in WRITERS if name in outputs)
