@@ -371,18 +371,27 @@ def plant_kernels(plant, substeps: int):
     return None
 
 
+def _plant_binding(plant, substeps: int) -> tuple[dict, tuple]:
+    """(the bind of `read` and `advance` for `plant`, its plant tuple) (`plant_kernels`).
+
+    Raises:
+        ValueError: the plant has no compiled kernels.
+    """
+    kernels = plant_kernels(plant, substeps)
+    if kernels is None:
+        raise ValueError(f"no compiled path for the plant {type(plant).__name__}")
+    read, advance, plant_tuple = kernels
+    return {"read": read, "advance": advance}, plant_tuple
+
+
 class Loop:
     """The compiled loop of one run: `run(k0, k1)` -> (code, k)."""
 
     def __init__(self, law: CompiledLaw, plant, substeps: int, *, rows: tuple, noise, sensors,
                  delay: int, tip: bool) -> None:
-        kernels = plant_kernels(plant, substeps)
-        if kernels is None:
-            raise ValueError(f"no compiled path for the plant {type(plant).__name__}")
-        read, advance, plant_tuple = kernels
+        bind, plant_tuple = _plant_binding(plant, substeps)
         self.law = law
-        self._fn = compiled.jit(run_steps_k,
-                                bind={"law_step": law.step, "read": read, "advance": advance})
+        self._fn = compiled.jit(run_steps_k, bind={"law_step": law.step, **bind})
         self._args = (
             int(delay), bool(sensors.ideal), noise, np.ascontiguousarray(sensors.step),
             rows, law.params, law.state, np.ascontiguousarray(law.table, dtype=np.float64),
@@ -442,11 +451,8 @@ class EnvStep:
     def __init__(self, plant, substeps: int, *, rows: tuple, noise, sensors, tip: bool,
                  z1_scale: float, torque_scale: np.ndarray, bound: np.ndarray | None,
                  normalize: bool) -> None:
-        kernels = plant_kernels(plant, substeps)
-        if kernels is None:
-            raise ValueError(f"no compiled path for the plant {type(plant).__name__}")
-        read, advance, plant_tuple = kernels
-        self._fn = compiled.jit(env_step_k, bind={"read": read, "advance": advance})
+        bind, plant_tuple = _plant_binding(plant, substeps)
+        self._fn = compiled.jit(env_step_k, bind=bind)
         scale = np.ascontiguousarray(torque_scale, dtype=np.float64)
         self._action = (bound is not None, scale if bound is None else
                         np.ascontiguousarray(bound, dtype=np.float64), bool(normalize))

@@ -371,12 +371,7 @@ class EnvCore:
         Raises:
             EnvError: not n finite numbers.
         """
-        if type(action) is np.ndarray and action.shape == (self.n,) \
-                and action.dtype.kind == "f":  # an agent's array: the checks below suffice
-            arr = action.astype(np.float64)  # a copy (of a float32 action from an agent, too)
-        else:
-            arr = runner.checked_control(action, self.n, name="action", unit=self._unit,
-                                         error=EnvError).copy()
+        arr = self._action(action)
         if not np.isfinite(arr).all():
             raise EnvError(f"action must be finite numbers ({self._unit}), got {arr.tolist()}")
         if self.limit is not None:
@@ -386,13 +381,13 @@ class EnvCore:
         return arr
 
     def _action(self, action) -> np.ndarray:
-        """`action` as a float64 (n,) array (its shape and type checked as in `torque`; the
-        compiled step checks that it is finite, clips and scales it)."""
+        """`action` as a new float64 (n,) array, its shape and type checked (`torque`, and the
+        compiled step, check that it is finite, clip and scale it)."""
         if type(action) is np.ndarray and action.shape == (self.n,) \
-                and action.dtype.kind == "f":
+                and action.dtype.kind == "f":  # an agent's array (float32 too)
             return action.astype(np.float64)
         return runner.checked_control(action, self.n, name="action", unit=self._unit,
-                                      error=EnvError)
+                                      error=EnvError).copy()
 
     def penalty(self, k: int) -> float:
         """The reward of a step k (from t_k = k·control_period) that ends the episode early:
