@@ -18,7 +18,7 @@ The kernel (`fjmj.compiled`: plain numpy that numba compiles) is
 
 `law_step_k` is the one step of the compiled loop for every law (`engine.CompiledLaw.step`):
 it calls the law's kernel, bound in per law (`compiled.bound`), and copies u and each
-diagnostic into the step's rows.
+diagnostic into the step's rows (`law_step_bare_k` for a law that declares none).
 """
 
 from __future__ import annotations
@@ -48,6 +48,16 @@ def law_step_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, 
     for a in unroll(diagnostics):
         o = put_k(diag, o, a)
     return o
+
+
+@kernel
+def law_step_bare_k(t, y, ref, lower, upper, d_lower, d_upper, table, params, state, u_out,
+                    diag):
+    """`law_step_k` of a law without diagnostics (numba cannot unroll an empty tuple): u into
+    u_out, the state advanced in place; returns 0."""
+    u, _ = law_k(y, ref, lower, upper, d_lower, d_upper, table, params, state)
+    u_out[:] = u
+    return 0
 
 
 class Diagnostic(NamedTuple):
@@ -102,7 +112,8 @@ class Law:
 
     def __post_init__(self) -> None:
         if self.step is None:
-            object.__setattr__(self, "step", compiled.bound(law_step_k, law_k=self.kernel))
+            step = law_step_k if self.diagnostics else law_step_bare_k
+            object.__setattr__(self, "step", compiled.bound(step, law_k=self.kernel))
 
     def shapes(self) -> dict[str, tuple[int, ...] | None]:
         """Each diagnostic's shape before the joint axis (None: one value per step)."""
