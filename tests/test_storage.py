@@ -195,7 +195,9 @@ def test_record_episode_on_a_full_disk_is_one_line_and_leaves_no_episode(tmp_pat
     import fjmj.envs as fe
     from fjmj.envs.recording import RecordEpisode
 
-    with _tmpfs(tmp_path / "fs", 512) as fs:
+    # 2 MiB: once the fill is gone there is room for a short episode, and more than the
+    # MIN_FREE_BYTES (1 MiB) the .rrd asks for before Rerun opens it.
+    with _tmpfs(tmp_path / "fs", 2048) as fs:
         _fill(fs, 16)
         env = RecordEpisode(fe.FjmjEnv(SCEN, overrides=["run.duration=1.0"]), fs / "out")
         env.reset(seed=0)
@@ -212,3 +214,26 @@ def test_record_episode_on_a_full_disk_is_one_line_and_leaves_no_episode(tmp_pat
         for _ in range(50):
             again.step(np.zeros(2))
         assert [p.name for p in again.written] == ["episode-000000"]
+
+
+def test_an_rrd_on_a_nearly_full_disk_is_refused_before_rerun_opens_it(tmp_path):
+    """Rerun's `save` blocked for ever when its file writer hit ENOSPC while `save` flushed
+    (the test above hung so with 4 KiB left for the .rrd): below MIN_FREE_BYTES free the
+    writer raises ENOSPC before Rerun opens the file, and nothing is left behind."""
+    import errno
+
+    from fjmj.recording.rerun import writer as rrd
+    from fjmj.scenario import load_scenario
+
+    scen = load_scenario(SCEN, overrides=["run.duration=0.01"])
+    shapes = {key: a.shape[1:] for key, a in scen.simulate().arrays.items()}
+    with _tmpfs(tmp_path / "fs", 2048) as fs:
+        # more than the 2-link arm's header and blueprint (about 90 KiB), less than the floor
+        _fill(fs, rrd.MIN_FREE_BYTES // 1024 - 64)
+        with pytest.raises(OSError) as err:
+            rrd.RrdWriter(fs / "out" / "run.rrd", scen.params, shapes=shapes,
+                          dt=scen.run.control_period, name=scen.name,
+                          scenario_text=scen.text, view_rate=scen.record.view_rate)
+        assert err.value.errno == errno.ENOSPC
+        assert err.value.filename == str(fs / "out" / "run.rrd.partial")
+        assert list((fs / "out").iterdir()) == []

@@ -41,6 +41,14 @@ FIGURES = (("fig2_link_states", "Fig. 2 link states x1, x2"),
            ("fig7_input", "Fig. 7 control input u"),
            ("margins", "constraint margins"),
            ("diagnostics", "controller diagnostics"))
+#: Bytes the .rrd's file system must have free before Rerun opens the file. Rerun's `save`
+#: can block for ever when its file writer fails during it (the writer's thread is gone while
+#: the flush that `save` makes waits for its answer; seen with 4 KiB free), so a file system
+#: too full for the header and blueprint (some 10 KiB) is refused here, as ENOSPC. A 20 s run's
+#: .rrd is megabytes, so no recording that could have finished is refused.
+MIN_FREE_BYTES = 1 << 20
+#: s a flush may wait for Rerun's file writer (its default waits for ever, the same hang).
+FLUSH_TIMEOUT = 120.0
 
 
 @dataclass(frozen=True)
@@ -314,6 +322,7 @@ class RrdWriter:
         self._waiting: list[dict[str, np.ndarray]] = []  # blocks added, not sent yet
         self._waiting_start = self._waiting_steps = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        _check_room(self.partial)
         self.rec = rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"fjmj-{name}")
         folders: dict[str, list[str]] = {folder: [] for folder, _ in FIGURES}
         for panel in self.panels:
@@ -432,7 +441,7 @@ class RrdWriter:
             f"# {self.name}\n\nstatus: **{status}**: {message}\n\n```toml\n{self.text}\n```\n",
             media_type=rr.MediaType.MARKDOWN), static=True)
         try:
-            self.rec.flush()
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
         except RuntimeError as exc:  # Rerun's file writer stopped: one of its writes failed
             raise _write_failed(self.partial, exc) from None
         self.rec.disconnect()
@@ -443,6 +452,19 @@ class RrdWriter:
         """Stop writing and remove the unfinished file."""
         self.rec.disconnect()
         self.partial.unlink(missing_ok=True)
+
+
+def _check_room(path: Path) -> None:
+    """Raise ENOSPC for `path` when its file system has less than MIN_FREE_BYTES free (for
+    this user); a file system that cannot tell passes."""
+    import errno
+
+    try:
+        stat = os.statvfs(path.parent)
+    except (AttributeError, OSError):
+        return
+    if stat.f_bavail * stat.f_frsize < MIN_FREE_BYTES:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 
 def _write_failed(path: Path, exc: RuntimeError) -> OSError:
