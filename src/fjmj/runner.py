@@ -315,7 +315,12 @@ def _drive(ctx: _Context, chunk: Chunk, progress, on_block, block: int, *, engin
     ends it where it is raised, keeping the rows whose state was written.
     """
     steps = ctx.steps
-    report_every = max(1, steps // 100)
+    # Chunks end at every block and, for the progress callback and for the numpy path (whose
+    # steps can be slow, and signals wait for a chunk's end), at every 1 % of the run; a
+    # compiled loop without a progress callback runs whole blocks (each chunk's call costs
+    # tens of µs).
+    report_every = max(1, steps // 100) if progress is not None or engine != "compiled" \
+        else block
     status, message, violation = Status.COMPLETED, f"ran {ctx.duration:g} s", None
     recorded = flushed = 0  # samples written so far, samples handed to on_block
     signalled = interrupts.defer()  # under `fjmj run`: signals now wait for a step boundary
