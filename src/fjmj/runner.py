@@ -435,6 +435,8 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
     ``np.errstate(over="ignore", invalid="ignore", divide="ignore")`` (a law that blows up is a
     "diverged" status, not a numpy warning).
     """
+    from fjmj import engine as eng
+
     plant, arrays, n = ctx.plant, ctx.arrays, ctx.n
     sensors, noise, ideal, delay = ctx.sensors, ctx.noise, ctx.sensors.ideal, ctx.delay
     keys = [(key, arrays[f"diag/{key}"]) for key in ctx.shapes]
@@ -448,7 +450,6 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
     bounds_seen = [_read_only(b) for b in bounds_all]
 
     def observe(k: int) -> tuple:
-        t = k * ctx.control_period
         x = plant.state()
         y = x if ideal else sensors.measure(x, noise[k])
         ref = ref_seen[k]
@@ -461,13 +462,11 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
             d_all[k] = d_signal[k]
         y_used = y_seen[max(k - delay, 0)]
         if not np.all(np.isfinite(x)):
-            return (Status.DIVERGED, f"non-finite state at t = {t:.6g} s", None, k + 1), \
-                y_used, ref, bounds
-        values = constrained_quantities(x, ref[0], n)
-        margin = margins(values, bounds)
+            return step_stop(ctx, eng.BAD_STATE, k), y_used, ref, bounds
+        margin = margins(constrained_quantities(x, ref[0], n), bounds)
         margin_all[k] = margin
         if np.any(margin <= 0.0):
-            return _violated(_violation(margin, t, values, bounds), k), y_used, ref, bounds
+            return step_stop(ctx, eng.VIOLATED, k), y_used, ref, bounds
         return None, y_used, ref, bounds
 
     def actuate(k: int, u, diag: dict) -> tuple | None:
@@ -475,18 +474,15 @@ def control_step(ctx: _Context) -> tuple[Observe, Actuate]:
         u_all[k] = u
         for key, out in keys:
             out[k] = diag[key]
-        t = k * ctx.control_period
         if not np.all(np.isfinite(u)):
-            return (Status.DIVERGED, f"non-finite control at t = {t:.6g} s", None, k + 1)
+            return step_stop(ctx, eng.BAD_CONTROL, k)
         plant.set_ctrl(u)
         plant.set_joint_disturbance(d_signal[k])
         if tip:
             plant.set_tip_forces(f_all[k])
         plant.step(substeps, forward=False)
-        warnings = plant.warnings()
-        if warnings:
-            return (Status.DIVERGED, f"MuJoCo warning {warnings} after t = {t:.6g} s",
-                    None, k + 1)
+        if plant.warnings():
+            return step_stop(ctx, eng.WARNED, k)
         return None
 
     return observe, actuate
@@ -497,15 +493,17 @@ def _compiled_chunk(ctx: _Context, loop) -> Chunk:
 
     def chunk(k0: int, k1: int) -> tuple:
         code, k = loop.run(k0, k1)
-        stop = compiled_stop(ctx, code, k)
+        stop = step_stop(ctx, code, k)
         return (None, "", None, k1) if stop is None else stop
 
     return chunk
 
 
-def compiled_stop(ctx: _Context, code: int, k: int) -> tuple | None:
-    """The stop tuple (status, message, violation, k + 1) of a compiled step's `code` at step
-    k (`engine.RAN` etc.), as the numpy path's `control_step` makes it; None for RAN."""
+def step_stop(ctx: _Context, code: int, k: int) -> tuple | None:
+    """The stop tuple (status, message, violation, k + 1) of step k's `code` (`engine.RAN`,
+    BAD_STATE, VIOLATED, BAD_CONTROL, WARNED), from the rows it wrote (x, margin; the bounds
+    and ref of the grid): both paths stop through it, the compiled loop with the code it
+    returns and the numpy path's `control_step` with the same codes. None for RAN."""
     from fjmj import engine as eng
 
     if code == eng.RAN:

@@ -427,7 +427,7 @@ class EnvCore:
             if code == BAD_CONTROL and at == k:  # a non-finite action: nothing was done
                 self.torque(action)  # raises, naming it
             u = arrays["u"][k]
-            stop = runner.compiled_stop(self._ctx, code, at)
+            stop = runner.step_stop(self._ctx, code, at)
             self.k = at
         else:
             u = self.torque(action)
