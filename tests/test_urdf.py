@@ -31,8 +31,11 @@ def _numbers(values) -> str:
 
 
 def _inertial(rng, mass: float) -> str:
-    A = rng.normal(size=(3, 3))
-    box = (A @ A.T * 0.05 + 0.01 * np.eye(3)).tolist()
+    """A box's inertia (physical: MuJoCo checks the triangle inequality) in random axes."""
+    a, b, c = rng.uniform(0.05, 0.4, 3)
+    principal = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+    R = urdf.rpy_matrix(rng.uniform(-np.pi, np.pi, 3))
+    box = (R @ principal @ R.T).tolist()
     return (f'<inertial><origin xyz="{_numbers(rng.normal(0, 0.1, 3))}" '
             f'rpy="{_numbers(rng.uniform(-np.pi, np.pi, 3))}"/><mass value="{float(mass)!r}"/>'
             f'<inertia ixx="{box[0][0]!r}" ixy="{box[0][1]!r}" ixz="{box[0][2]!r}" '

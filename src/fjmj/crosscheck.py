@@ -376,6 +376,85 @@ def check_cubic(*, seed: int = 0, states: int = 10, duration: float = 1.0) -> li
     return rows
 
 
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A random rotation (3, 3): a random angle about a random axis."""
+    from fjmj.chain.spatial import axis_rotation_into_k
+
+    return axis_rotation_into_k(_unit(rng), rng.uniform(-np.pi, np.pi), np.empty((3, 3)))
+
+
+def random_spatial_chain(rng: np.random.Generator, n: int, *, gravity: float = 9.81):
+    """A random spatial chain (`fjmj.chain.spatial`): random joint rotations, offsets and axes;
+    each link a box of random size and mass (so its inertia is physical: MuJoCo checks the
+    triangle inequality) in random axes, its COM off the joint."""
+    from fjmj.chain import spatial
+
+    mass = rng.uniform(0.5, 3.0, n)
+    inertia = np.empty((n, 3, 3))
+    for i in range(n):
+        a, b, c = rng.uniform(0.05, 0.4, 3)
+        box = mass[i] / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+        R = random_rotation(rng)
+        inertia[i] = R @ box @ R.T
+    return spatial.chain(np.array([random_rotation(rng) for _ in range(n)]),
+                         rng.normal(0, 0.3, (n, 3)), rng.normal(size=(n, 3)), mass,
+                         rng.normal(0, 0.2, (n, 3)), inertia, [0.0, 0.0, -gravity])
+
+
+def check_spatial(chain, rng: np.random.Generator, case: str, *,
+                  states: int = 10) -> list[CheckResult]:
+    """A spatial chain on MuJoCo (`mjcf.spatial_xml`, reduced rotors) against CRBA and RNEA:
+    M (the link block of mj_fullM), the bias (qfrc_bias) and qacc of links and rotors (springs,
+    rotor damping, motor torques), at `states` random states. Each relative to the largest
+    value of its quantity; the bias to its terms' size ‖M‖ ‖q̇‖² + ‖G‖ (a one-joint chain
+    without gravity has none)."""
+    import mujoco
+
+    from fjmj import mjcf
+    from fjmj.chain import spatial
+
+    n = chain.mass.shape[0]
+    K, J, B = rng.uniform(50, 500, n), rng.uniform(0.1, 2.0, n), rng.uniform(0.0, 0.5, n)
+    model = mujoco.MjModel.from_xml_string(mjcf.spatial_xml(
+        chain, stiffness=K, rotor_inertia=J, rotor_damping=B))
+    data = mujoco.MjData(model)
+
+    def addresses(kind: str):
+        ids = [model.joint(f"{kind}_joint_{i}").id for i in range(n)]
+        return model.jnt_qposadr[ids], model.jnt_dofadr[ids]
+
+    (link_q, link_v), (rotor_q, rotor_v) = addresses("link"), addresses("rotor")
+    full = np.empty((model.nv, model.nv))
+    errors = {"M": [], "bias": [], "qacc": []}
+    scales = {"M": 0.0, "bias": 0.0, "qacc": 0.0}
+    for _ in range(states):
+        q, dq = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n)
+        theta, dtheta, u = q + rng.normal(0, 0.05, n), rng.normal(0, 2, n), rng.normal(0, 5, n)
+        data.qpos[link_q], data.qvel[link_v] = q, dq
+        data.qpos[rotor_q], data.qvel[rotor_v] = theta, dtheta
+        data.ctrl[:] = u
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, full)
+        M, bias = spatial.crba_k(chain, q), spatial.bias_k(chain, q, dq)
+        spring = K * (q - theta)
+        qacc = np.concatenate([np.linalg.solve(M, -spring - bias), (u - B * dtheta + spring) / J])
+        errors["M"].append((full[np.ix_(link_v, link_v)] - M).ravel())
+        errors["bias"].append(data.qfrc_bias[link_v] - bias)
+        errors["qacc"].append(data.qacc[np.concatenate([link_v, rotor_v])] - qacc)
+        size = float(np.abs(M).max() * (dq @ dq) + np.abs(spatial.gravity_k(chain, q)).max())
+        for key, value in (("M", np.abs(M).max()), ("bias", max(np.abs(bias).max(), size)),
+                           ("qacc", np.abs(qacc).max())):
+            scales[key] = max(scales[key], float(value))
+    note = "CRBA/RNEA against MuJoCo; rounding of quaternion frames and principal axes"
+    return [_row(f"spatial {key} (analytic vs MuJoCo)", case, np.concatenate(errors[key]),
+                 scales[key], POINTWISE_RTOL, note) for key in ("M", "bias", "qacc")]
+
+
 def run_all(*, seed: int = 0, n_random: int = 6, states_per_case: int = 10,
             fast: bool = False) -> list[CheckResult]:
     """Every cross-check: the paper preset (both placements) and random arms with n in 1..7."""
@@ -404,6 +483,11 @@ def run_all(*, seed: int = 0, n_random: int = 6, states_per_case: int = 10,
     results += check_energy(random_params(rng, 4, undamped=True), "random n=4 undamped")
     results += check_cubic(seed=seed, states=states_per_case, duration=0.5 if fast else 1.0)
     results += check_engines(duration=0.5 if fast else 2.0)
+    for n in range(1, 8):
+        gravity = 9.81 if n % 2 else 0.0
+        results += check_spatial(random_spatial_chain(rng, n, gravity=gravity), rng,
+                                 f"random spatial n={n}, g={gravity:g}",
+                                 states=states_per_case)
     return results
 
 

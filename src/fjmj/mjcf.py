@@ -421,3 +421,96 @@ def committed_models() -> dict[str, str]:
             paper_2link(rotor_placement="mounted"), model_name="paper_2link_mounted"
         ),
     }
+
+
+def rotation_quaternion(R: np.ndarray) -> np.ndarray:
+    """The unit quaternion (w, x, y, z) of a rotation matrix (3, 3) (Shepperd's method: the
+    largest of the four squared components first, for accuracy)."""
+    R = np.asarray(R, dtype=np.float64)
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    squares = [1.0 + trace, 1.0 + 2 * R[0, 0] - trace, 1.0 + 2 * R[1, 1] - trace,
+               1.0 + 2 * R[2, 2] - trace]
+    k = int(np.argmax(squares))
+    s = 2.0 * np.sqrt(squares[k])
+    if k == 0:
+        q = [s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif k == 1:
+        q = [(R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif k == 2:
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s]
+    else:
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4]
+    q = np.array(q)
+    return q / np.sqrt(q @ q)
+
+
+def spatial_xml(chain, *, stiffness, rotor_inertia, rotor_damping, tip=None,
+                timestep: float = DEFAULT_TIMESTEP, integrator: str = "RK4",
+                name: str = "spatial_chain") -> str:
+    """MJCF text of a spatial chain (`fjmj.chain.spatial.SpatialChain`) with reduced rotors:
+    the names of the planar models (``link_{i}``, ``link_joint_{i}``, ``rotor_joint_{i}``,
+    ``spring_{i}``, ``motor_{i}``, ``tip_{i}``, the four sensors per joint).
+
+    Body ``link_{i}`` sits at the chain's offset and rotation in its parent and turns about
+    its axis; its inertial is the link's mass, COM and full inertia. Each rotor is a body on
+    its own fixed axis (z) in the world, its inertia J carried as the joint's armature as in
+    the planar models, coupled to its link by the spring tendon. Site ``tip_{i}`` is the next
+    joint's origin, and for the last link `tip` (3,) m in its frame (default its origin).
+
+    Args:
+        chain: the chain; its gravity becomes the model's.
+        stiffness, rotor_inertia, rotor_damping: (n,) K N·m/rad, J kg·m², B N·m·s/rad.
+        tip: the last tip site in the last link's frame.
+        timestep, integrator: as `to_xml_string`.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {integrator!r}")
+    n = chain.mass.shape[0]
+    K, J, B = (np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)) for v in
+               (stiffness, rotor_inertia, rotor_damping))
+    tip = np.zeros(3) if tip is None else np.asarray(tip, dtype=np.float64)
+    world = _El("worldbody", "")
+    parent = world
+    for i in range(n):
+        body = parent.add("body", f' name="link_{i}" pos="{_nums(chain.offset[i])}"'
+                                  f' quat="{_nums(rotation_quaternion(chain.rotation[i]))}"')
+        body.add("joint", f' name="link_joint_{i}" type="hinge" axis="{_nums(chain.axis[i])}"')
+        inertia = chain.inertia[i]
+        full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
+                inertia[1, 2]]
+        body.add("inertial", f' pos="{_nums(chain.com[i])}" mass="{_num(chain.mass[i])}"'
+                             f' fullinertia="{_nums(full)}"')
+        site = chain.offset[i + 1] if i + 1 < n else tip
+        body.add("site", f' name="tip_{i}" pos="{_nums(site)}" size="0.02"')
+        parent = body
+    for i in range(n):
+        body = world.add("body", f' name="rotor_{i}" pos="{_nums([0.3 * i, -1.0, -1.0])}"')
+        j_body = ROTOR_BODY_INERTIA_FRACTION * J[i]
+        body.add("joint", f' name="rotor_joint_{i}" type="hinge" axis="0 0 1"'
+                          f' armature="{_num(J[i] - j_body)}" damping="{_num(B[i])}"')
+        body.add("inertial", f' pos="0 0 0" mass="{_num(REDUCED_ROTOR_MASS)}"'
+                             f' diaginertia="{_nums([j_body] * 3)}"')
+    out = [f'<mujoco model="{name}">\n',
+           '  <compiler autolimits="true" angle="radian"/>\n',
+           f'  <option timestep="{_num(float(timestep))}" gravity="{_nums(chain.gravity)}"'
+           f' integrator="{integrator}">\n',
+           '    <flag contact="disable"/>\n',
+           '  </option>\n']
+    world.write(out, "  ")
+    out.append("  <tendon>\n")
+    for i in range(n):
+        out.append(f'    <fixed name="spring_{i}" springlength="0" stiffness="{_num(K[i])}">\n'
+                   f'      <joint joint="link_joint_{i}" coef="1"/>\n'
+                   f'      <joint joint="rotor_joint_{i}" coef="-1"/>\n'
+                   '    </fixed>\n')
+    out.append("  </tendon>\n  <actuator>\n")
+    for i in range(n):
+        out.append(f'    <motor name="motor_{i}" gear="1" joint="rotor_joint_{i}"/>\n')
+    out.append("  </actuator>\n  <sensor>\n")
+    for i in range(n):
+        out.append(f'    <jointpos name="q_{i}" joint="link_joint_{i}"/>\n'
+                   f'    <jointvel name="dq_{i}" joint="link_joint_{i}"/>\n'
+                   f'    <jointpos name="theta_{i}" joint="rotor_joint_{i}"/>\n'
+                   f'    <jointvel name="dtheta_{i}" joint="rotor_joint_{i}"/>\n')
+    out.append("  </sensor>\n</mujoco>\n")
+    return "".join(out)
