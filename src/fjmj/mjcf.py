@@ -381,34 +381,43 @@ def _xml_text(params: RobotParams, *, timestep: float, integrator: str,
            _FIXED_HEAD]
     world.write(out, "  ")
 
-    out.append("  <tendon>\n")
+    stiffness, limits = [], []
     for i in range(n):
         K, K3 = float(params.stiffness[i]), float(params.stiffness_cubic[i])
         # Polynomial stiffness "a b c" is a x + b x² + c x³; a scalar when K3 = 0 (unchanged MJCF).
-        stiffness = _nums([K, 0.0, K3]) if K3 > 0.0 else _num(K)
-        out.append(f'    <fixed name="spring_{i}" class="/" springlength="0"'
-                   f' stiffness="{stiffness}">\n'
-                   f'      <joint joint="link_joint_{i}" coef="1"/>\n'
-                   f'      <joint joint="rotor_joint_{i}" coef="-1"/>\n'
-                   '    </fixed>\n')
-    out.append("  </tendon>\n  <actuator>\n")
-    for i in range(n):
+        stiffness.append(_nums([K, 0.0, K3]) if K3 > 0.0 else _num(K))
         limit = ""
         if ctrl_limit is not None:
             lim = float(np.asarray(ctrl_limit, dtype=float)[i])
             if not (np.isfinite(lim) and lim > 0):
                 raise ValueError(f"ctrl_limit[{i}]: expected a finite value > 0 N·m, got {lim}")
             limit = f' ctrlrange="{_num(-lim)} {_num(lim)}"'
+        limits.append(limit)
+    _tail(out, stiffness, limits)
+    return "".join(out)
+
+
+def _tail(out: list[str], stiffness: list[str], limits: list[str]) -> None:
+    """The spring tendons (each joint's stiffness text), the motors (each one's ctrlrange
+    attribute or "") and the sensors of every model, and its end, onto `out`."""
+    out.append("  <tendon>\n")
+    for i, text in enumerate(stiffness):
+        out.append(f'    <fixed name="spring_{i}" class="/" springlength="0"'
+                   f' stiffness="{text}">\n'
+                   f'      <joint joint="link_joint_{i}" coef="1"/>\n'
+                   f'      <joint joint="rotor_joint_{i}" coef="-1"/>\n'
+                   '    </fixed>\n')
+    out.append("  </tendon>\n  <actuator>\n")
+    for i, limit in enumerate(limits):
         out.append(f'    <motor name="motor_{i}" class="/"{limit} gear="1"'
                    f' joint="rotor_joint_{i}"/>\n')
     out.append("  </actuator>\n  <sensor>\n")
-    for i in range(n):
+    for i in range(len(stiffness)):
         out.append(f'    <jointpos name="q_{i}" joint="link_joint_{i}"/>\n'
                    f'    <jointvel name="dq_{i}" joint="link_joint_{i}"/>\n'
                    f'    <jointpos name="theta_{i}" joint="rotor_joint_{i}"/>\n'
                    f'    <jointvel name="dtheta_{i}" joint="rotor_joint_{i}"/>\n')
     out.append("  </sensor>\n</mujoco>\n")
-    return "".join(out)
 
 
 def committed_models() -> dict[str, str]:
@@ -474,19 +483,20 @@ def spatial_xml(chain, *, stiffness, rotor_inertia, rotor_damping, tip=None,
     for i in range(n):
         body = parent.add("body", f' name="link_{i}" pos="{_nums(chain.offset[i])}"'
                                   f' quat="{_nums(rotation_quaternion(chain.rotation[i]))}"')
-        body.add("joint", f' name="link_joint_{i}" type="hinge" axis="{_nums(chain.axis[i])}"')
+        body.add("joint", f' name="link_joint_{i}" class="/" type="hinge"'
+                          f' axis="{_nums(chain.axis[i])}"')
         inertia = chain.inertia[i]
         full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
                 inertia[1, 2]]
         body.add("inertial", f' pos="{_nums(chain.com[i])}" mass="{_num(chain.mass[i])}"'
                              f' fullinertia="{_nums(full)}"')
         site = chain.offset[i + 1] if i + 1 < n else tip
-        body.add("site", f' name="tip_{i}" pos="{_nums(site)}" size="0.02"')
+        body.add("site", f' name="tip_{i}" class="/" pos="{_nums(site)}" size="0.02"')
         parent = body
     for i in range(n):
         body = world.add("body", f' name="rotor_{i}" pos="{_nums([0.3 * i, -1.0, -1.0])}"')
         j_body = ROTOR_BODY_INERTIA_FRACTION * J[i]
-        body.add("joint", f' name="rotor_joint_{i}" type="hinge" axis="0 0 1"'
+        body.add("joint", f' name="rotor_joint_{i}" class="/" type="hinge" axis="0 0 1"'
                           f' armature="{_num(J[i] - j_body)}" damping="{_num(B[i])}"')
         body.add("inertial", f' pos="0 0 0" mass="{_num(REDUCED_ROTOR_MASS)}"'
                              f' diaginertia="{_nums([j_body] * 3)}"')
@@ -495,22 +505,8 @@ def spatial_xml(chain, *, stiffness, rotor_inertia, rotor_damping, tip=None,
            f'  <option timestep="{_num(float(timestep))}" gravity="{_nums(chain.gravity)}"'
            f' integrator="{integrator}">\n',
            '    <flag contact="disable"/>\n',
-           '  </option>\n']
+           '  </option>\n',
+           _FIXED_HEAD]
     world.write(out, "  ")
-    out.append("  <tendon>\n")
-    for i in range(n):
-        out.append(f'    <fixed name="spring_{i}" springlength="0" stiffness="{_num(K[i])}">\n'
-                   f'      <joint joint="link_joint_{i}" coef="1"/>\n'
-                   f'      <joint joint="rotor_joint_{i}" coef="-1"/>\n'
-                   '    </fixed>\n')
-    out.append("  </tendon>\n  <actuator>\n")
-    for i in range(n):
-        out.append(f'    <motor name="motor_{i}" gear="1" joint="rotor_joint_{i}"/>\n')
-    out.append("  </actuator>\n  <sensor>\n")
-    for i in range(n):
-        out.append(f'    <jointpos name="q_{i}" joint="link_joint_{i}"/>\n'
-                   f'    <jointvel name="dq_{i}" joint="link_joint_{i}"/>\n'
-                   f'    <jointpos name="theta_{i}" joint="rotor_joint_{i}"/>\n'
-                   f'    <jointvel name="dtheta_{i}" joint="rotor_joint_{i}"/>\n')
-    out.append("  </sensor>\n</mujoco>\n")
+    _tail(out, [_num(k) for k in K], [""] * n)
     return "".join(out)

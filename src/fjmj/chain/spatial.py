@@ -255,10 +255,8 @@ def crba_k(c, q):
 
 @kernel(inline=True)
 def motion_cross_into_k(v, m, out):
-    """v ×ₘ m of two spatial motion vectors (6,) into out."""
-    out[0] = v[1] * m[2] - v[2] * m[1]
-    out[1] = v[2] * m[0] - v[0] * m[2]
-    out[2] = v[0] * m[1] - v[1] * m[0]
+    """v ×ₘ m of two spatial motion vectors (6,) into out: (ω × m_ω, ω × m_v + v_O × m_ω)."""
+    cross_into_k(v[:3], m[:3], out[:3])
     out[3] = v[1] * m[5] - v[2] * m[4] + v[4] * m[2] - v[5] * m[1]
     out[4] = v[2] * m[3] - v[0] * m[5] + v[5] * m[0] - v[3] * m[2]
     out[5] = v[0] * m[4] - v[1] * m[3] + v[3] * m[1] - v[4] * m[0]
@@ -267,13 +265,12 @@ def motion_cross_into_k(v, m, out):
 
 @kernel(inline=True)
 def force_cross_into_k(v, f, out):
-    """v ×f f of a spatial motion vector and a spatial force (6,) into out."""
+    """v ×f f of a spatial motion vector and a spatial force (6,) into out: (ω × f_n + v_O × f_f,
+    ω × f_f)."""
     out[0] = v[1] * f[2] - v[2] * f[1] + v[4] * f[5] - v[5] * f[4]
     out[1] = v[2] * f[0] - v[0] * f[2] + v[5] * f[3] - v[3] * f[5]
     out[2] = v[0] * f[1] - v[1] * f[0] + v[3] * f[4] - v[4] * f[3]
-    out[3] = v[1] * f[5] - v[2] * f[4]
-    out[4] = v[2] * f[3] - v[0] * f[5]
-    out[5] = v[0] * f[4] - v[1] * f[3]
+    cross_into_k(v[:3], f[3:], out[3:])
     return out
 
 
