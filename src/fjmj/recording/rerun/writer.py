@@ -44,8 +44,10 @@ FIGURES = (("fig2_link_states", "Fig. 2 link states x1, x2"),
 #: Bytes the .rrd's file system must have free before Rerun opens the file. Rerun's `save`
 #: can block for ever when its file writer fails during it (the writer's thread is gone while
 #: the flush that `save` makes waits for its answer; seen with 4 KiB free), so a file system
-#: too full for the header and blueprint (some 10 KiB) is refused here, as ENOSPC. A 20 s run's
-#: .rrd is megabytes, so no recording that could have finished is refused.
+#: with less than this, several times what `save` writes (the header and blueprint: 90 KiB for
+#: 2 links, 165 KiB for 7), is refused here, as ENOSPC. A 20 s run's .rrd is megabytes; a
+#: very short run's (450 KiB for 0.3 s of the 7-link arm) that would still have fitted is
+#: refused the same way.
 MIN_FREE_BYTES = 1 << 20
 #: s a flush may wait for Rerun's file writer (its default waits for ever, the same hang).
 FLUSH_TIMEOUT = 120.0
