@@ -142,3 +142,55 @@ def test_the_compiled_twins_give_the_same_bits():
                        (spatial.bias_k, (q, dq)), (spatial.gravity_k, (q,))):
         np.testing.assert_array_equal(compiled.jit(kern)(c, *args), kern(c, *args),
                                       err_msg=kern.__name__)
+
+
+def _q_jet(rng, n: int) -> np.ndarray:
+    return np.stack([rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 5, n),
+                     rng.normal(0, 10, n), rng.normal(0, 20, n)])
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_the_spatial_torque_jet_is_the_planar_one(path):
+    from fjmj.inverse_dynamics import torque_jet
+
+    params = load_scenario(path).params
+    c = spatial.from_planar(params)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q_jet = _q_jet(rng, params.n)
+        expected = torque_jet(dynamics.ChainModel.from_params(params), q_jet)
+        got = spatial.torque_jet(c, q_jet)
+        for k, what in enumerate(("τ", "τ̇", "τ̈")):
+            _close(got[k], expected[k], what)
+
+
+@pytest.mark.parametrize("n", [1, 3, 7])
+def test_the_spatial_torque_jet_is_the_derivative_of_rnea(n):
+    # Against central differences of RNEA along q(t) = Σ q_k t^k / k!, a sanity witness: with
+    # h = 1e-4 their error is h²/6 ‖τ⁽³⁾‖ (h²/12 ‖τ⁽⁴⁾‖ for τ̈; these derivatives reach a few
+    # thousand here, so about 1e-5 absolute) plus 4 eps ‖τ‖/h² from rounding (1e-7 ‖τ‖); 1e-5
+    # of the jet's scale holds both with room, and a wrong term in the jet is O(1).
+    rng = np.random.default_rng(n)
+    c = _random_spatial(n, rng)
+    q_jet = _q_jet(rng, n)
+    factorial = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
+
+    def along(t: float) -> np.ndarray:
+        powers = t ** np.arange(5)
+        q = (q_jet / factorial[:, None] * powers[:, None]).sum(axis=0)
+        dq = (q_jet[1:] / factorial[:4, None] * powers[:4, None]).sum(axis=0)
+        ddq = (q_jet[2:] / factorial[:3, None] * powers[:3, None]).sum(axis=0)
+        return spatial.rnea_k(c, q, dq, ddq)
+
+    jet = spatial.torque_jet(c, q_jet)
+    _close(jet[0], along(0.0), "τ")
+    scale = float(np.abs(jet).max())
+    errors = []
+    for h in (1e-3, 1e-4):
+        first = (along(h) - along(-h)) / (2 * h)
+        second = (along(h) - 2 * along(0.0) + along(-h)) / (h * h)
+        errors.append((np.abs(jet[1] - first).max(), np.abs(jet[2] - second).max()))
+    assert max(errors[1]) <= 1e-5 * scale
+    # and what is left is the differences' own truncation: it shrinks as h² (100× for 10×)
+    for coarse, fine in zip(*errors, strict=True):
+        assert 50.0 <= coarse / fine <= 200.0

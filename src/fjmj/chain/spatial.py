@@ -1,6 +1,7 @@
 """A serial chain of revolute joints in 3D and its rigid-body dynamics: CRBA for the mass matrix
 M(q), RNEA for the inverse dynamics τ = M(q) q̈ + C(q, q̇) q̇ + G(q), and so the bias C q̇ + G and
-gravity G alone (Featherstone, Rigid Body Dynamics Algorithms, 2008, ch. 5 and 6).
+gravity G alone (Featherstone, Rigid Body Dynamics Algorithms, 2008, ch. 5 and 6), and the
+torque jet τ, τ̇, τ̈ along a trajectory of q by RNEA on truncated Taylor series (`torque_jet`).
 
 Frames. Link i's frame is its joint's frame turned by q_i about `axis[i]` (a unit vector in
 that frame). At q = 0 the joint's frame is the parent link's frame (the world's, for link 0)
@@ -329,3 +330,100 @@ def gravity_k(c, q):
     """G(q) (n,) N·m: RNEA at rest."""
     n = q.shape[0]
     return rnea_k(c, q, np.zeros(n), np.zeros(n))
+
+
+# --- the torque jet: RNEA on truncated Taylor series ---------------------------------------
+# Each quantity is a jet: an array whose first axis holds its value and its first two time
+# derivatives along a trajectory of q. Products follow Leibniz's rule, so τ, τ̇ and τ̈ are exact
+# (no finite differences). The numpy reference; the laws' compiled form is still to come.
+
+
+def _leibniz(op, x, y):
+    """The jet of op(x, y) for an op linear in each argument (a product)."""
+    return np.stack([op(x[0], y[0]), op(x[1], y[0]) + op(x[0], y[1]),
+                     op(x[2], y[0]) + 2.0 * op(x[1], y[1]) + op(x[0], y[2])])
+
+
+def _matmul(A, B):
+    return A @ B
+
+
+def _matvec(A, x):
+    return A @ x
+
+
+def _scale(x, s):
+    return x * s
+
+
+def _constant(value) -> np.ndarray:
+    value = np.asarray(value, dtype=np.float64)
+    return np.stack([value, np.zeros_like(value), np.zeros_like(value)])
+
+
+def _turn_jet(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """The jet of the rotation about `axis` by an angle whose jet is `angle` (3,)."""
+    cross, outer = _skew(axis), np.outer(axis, axis)
+    c, s = np.cos(angle[0]), np.sin(angle[0])
+    R = c * np.eye(3) + s * cross + (1.0 - c) * outer
+    dR = -s * np.eye(3) + c * cross + s * outer  # dR/dθ
+    ddR = -c * np.eye(3) - s * cross + c * outer  # d²R/dθ²
+    return np.stack([R, dR * angle[1], ddR * angle[1] * angle[1] + dR * angle[2]])
+
+
+def _motion_cross(v, m):
+    return np.concatenate([np.cross(v[:3], m[:3]), np.cross(v[:3], m[3:]) + np.cross(v[3:], m[:3])])
+
+
+def _force_cross(v, f):
+    return np.concatenate([np.cross(v[:3], f[:3]) + np.cross(v[3:], f[3:]), np.cross(v[:3], f[3:])])
+
+
+def _skew(c):
+    return np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+
+
+def torque_jet(c: SpatialChain, q_jet) -> np.ndarray:
+    """τ = M q̈ + C q̇ + G and its first two time derivatives along a trajectory of q, (3, n):
+    RNEA on truncated Taylor series (exact derivatives).
+
+    Args:
+        c: the chain.
+        q_jet: (5, n): q (rad), q̇, q̈, q⃛, q⁽⁴⁾ (rad/s^k) at one instant.
+    """
+    q_jet = np.asarray(q_jet, dtype=np.float64)
+    n = q_jet.shape[1]
+    R_prev, p_prev = _constant(np.eye(3)), _constant(np.zeros(3))
+    v, a = _constant(np.zeros(6)), _constant(np.concatenate([np.zeros(3), -c.gravity]))
+    subspaces, forces = [], []
+    for i in range(n):
+        fixed = R_prev @ c.rotation[i]
+        p = p_prev + R_prev @ c.offset[i]
+        R = _leibniz(_matmul, fixed, _turn_jet(c.axis[i], q_jet[0:3, i]))
+        z = R @ c.axis[i]
+        S = np.concatenate([z, _leibniz(np.cross, p, z)], axis=1)
+        com = p + R @ c.com[i]
+        rotated = _leibniz(_matmul, _leibniz(_matmul, R, _constant(c.inertia[i])),
+                           np.swapaxes(R, 1, 2))
+        m = c.mass[i]
+        cc = _leibniz(np.outer, com, com)
+        square = np.trace(cc, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+        skew = np.stack([m * _skew(com[k]) for k in range(3)])
+        X = np.zeros((3, 6, 6))
+        X[:, :3, :3] = rotated + m * (square - cc)
+        X[:, :3, 3:] = skew
+        X[:, 3:, :3] = np.swapaxes(skew, 1, 2)
+        X[0, 3:, 3:] = m * np.eye(3)
+        vj = _leibniz(_scale, S, q_jet[1:4, i])
+        v = v + vj
+        a = a + _leibniz(_scale, S, q_jet[2:5, i]) + _leibniz(_motion_cross, v, vj)
+        f = _leibniz(_matvec, X, a) + _leibniz(_force_cross, v, _leibniz(_matvec, X, v))
+        subspaces.append(S)
+        forces.append(f)
+        R_prev, p_prev = R, p
+    tau = np.empty((3, n))
+    total = np.zeros((3, 6))
+    for i in range(n - 1, -1, -1):
+        total = total + forces[i]
+        tau[:, i] = _leibniz(np.dot, subspaces[i], total)
+    return tau
