@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjmj import compiled, dynamics, kinematics
+from fjmj import compiled, crosscheck, dynamics, kinematics
 from fjmj.chain import spatial
 from fjmj.params import RobotParams
 from fjmj.scenario import load_scenario
@@ -97,30 +97,13 @@ def test_a_spatial_chain_is_checked():
                       np.broadcast_to(np.eye(3), (2, 3, 3)), [0.0, 0.0, -9.81])
 
 
-def _random_spatial(n: int, rng) -> spatial.SpatialChain:
-    """A random spatial chain: random axes, joint rotations, offsets and full inertias."""
-    rotation = np.empty((n, 3, 3))
-    for i in range(n):
-        spatial.axis_rotation_into_k(_unit(rng), rng.uniform(-np.pi, np.pi), rotation[i])
-    A = rng.normal(size=(n, 3, 3))
-    inertia = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(3)
-    return spatial.chain(rotation, rng.normal(0, 0.3, (n, 3)), rng.normal(size=(n, 3)),
-                         rng.uniform(0.5, 3.0, n), rng.normal(0, 0.2, (n, 3)), inertia,
-                         [0.0, 0.0, -9.81])
-
-
-def _unit(rng) -> np.ndarray:
-    v = rng.normal(size=3)
-    return v / np.linalg.norm(v)
-
-
 @pytest.mark.parametrize("n", [1, 4, 7])
 def test_rnea_and_crba_agree_on_random_spatial_chains(n):
     # On a chain with no planar twin, the two algorithms witness each other: RNEA's τ at q̈
     # is CRBA's M q̈ plus RNEA's bias, M is symmetric positive definite, and the bias is
     # quadratic in q̇ beyond gravity (C(q, s q̇) s q̇ = s² C q̇ q̇).
     rng = np.random.default_rng(n)
-    c = _random_spatial(n, rng)
+    c = crosscheck.random_spatial_chain(rng, n)
     for _ in range(5):
         q, dq, ddq = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 5, n)
         M = spatial.crba_k(c, q)
@@ -136,7 +119,7 @@ def test_rnea_and_crba_agree_on_random_spatial_chains(n):
 @pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
 def test_the_compiled_twins_give_the_same_bits():
     rng = np.random.default_rng(7)
-    c = _random_spatial(5, rng)
+    c = crosscheck.random_spatial_chain(rng, 5)
     q, dq, ddq = rng.normal(size=5), rng.normal(size=5), rng.normal(size=5)
     for kern, args in ((spatial.crba_k, (q,)), (spatial.rnea_k, (q, dq, ddq)),
                        (spatial.bias_k, (q, dq)), (spatial.gravity_k, (q,))):
@@ -171,7 +154,7 @@ def test_the_spatial_torque_jet_is_the_derivative_of_rnea(n):
     # thousand here, so about 1e-5 absolute) plus 4 eps ‖τ‖/h² from rounding (1e-7 ‖τ‖); 1e-5
     # of the jet's scale holds both with room, and a wrong term in the jet is O(1).
     rng = np.random.default_rng(n)
-    c = _random_spatial(n, rng)
+    c = crosscheck.random_spatial_chain(rng, n)
     q_jet = _q_jet(rng, n)
     factorial = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
 

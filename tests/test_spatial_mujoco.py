@@ -65,11 +65,12 @@ def test_a_urdf_chain_three_ways(n):
     data = mujoco.MjData(model)
     pmodel = pin.buildModelFromXML(text)
     pdata = pmodel.createData()
-    link = model.jnt_dofadr[[model.joint(f"link_joint_{i}").id for i in range(n)]]
+    ids = [model.joint(f"link_joint_{i}").id for i in range(n)]
+    link_q, link = model.jnt_qposadr[ids], model.jnt_dofadr[ids]
     full = np.empty((model.nv, model.nv))
     for _ in range(10):
         q, dq = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n)
-        data.qpos[model.jnt_qposadr[[model.joint(f"link_joint_{i}").id for i in range(n)]]] = q
+        data.qpos[link_q] = q
         data.qvel[link] = dq
         mujoco.mj_forward(model, data)
         mujoco.mj_fullM(model, data, full)

@@ -433,24 +433,13 @@ def committed_models() -> dict[str, str]:
 
 
 def rotation_quaternion(R: np.ndarray) -> np.ndarray:
-    """The unit quaternion (w, x, y, z) of a rotation matrix (3, 3) (Shepperd's method: the
-    largest of the four squared components first, for accuracy)."""
-    R = np.asarray(R, dtype=np.float64)
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
-    squares = [1.0 + trace, 1.0 + 2 * R[0, 0] - trace, 1.0 + 2 * R[1, 1] - trace,
-               1.0 + 2 * R[2, 2] - trace]
-    k = int(np.argmax(squares))
-    s = 2.0 * np.sqrt(squares[k])
-    if k == 0:
-        q = [s / 4, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif k == 1:
-        q = [(R[2, 1] - R[1, 2]) / s, s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif k == 2:
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s]
-    else:
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4]
-    q = np.array(q)
-    return q / np.sqrt(q @ q)
+    """The unit quaternion (w, x, y, z) of a rotation matrix (3, 3), by MuJoCo's own
+    ``mju_mat2Quat``."""
+    import mujoco
+
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return quat
 
 
 def spatial_xml(chain, *, stiffness, rotor_inertia, rotor_damping, tip=None,
